@@ -1,0 +1,16 @@
+"""The README's first commands, run in-process: evaluate the P-controller."""
+
+from uav_goal_comm.cli import main
+
+
+def test_evaluate_cli_prints_success_table(capsys):
+    assert main(['evaluate', '--episodes', '20', '--d-th', '1', '2']) == 0
+    out = capsys.readouterr().out
+    assert 'p_controller_kmax1' in out
+    assert '2.00' in out
+
+
+def test_evaluate_cli_rejects_bad_override(capsys):
+    assert main(['evaluate', '--episodes', '2', '--set', 'channel.carrier_hz=-1']) == 2
+    err = capsys.readouterr().err
+    assert 'channel.carrier_hz' in err and '-1' in err

@@ -1,0 +1,66 @@
+"""``uav-goal-comm``: the command line of the ROS-free side (evaluation, benchmarks, ...).
+
+Each sub-command lives in its own module and registers itself in ``SUBCOMMANDS``:
+a module with ``add_arguments(parser)`` and ``run(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from uav_goal_comm.core.config import ScenarioError
+
+#: name -> (module, one-line help)
+SUBCOMMANDS = {
+    'evaluate': ('uav_goal_comm.experiments.evaluate_cli',
+                 'evaluate a policy: tracking success per d_th with 95% CIs'),
+    'bench-env': ('uav_goal_comm.experiments.bench_env',
+                  'benchmark the batch env (env-TTIs/s), print and write JSON'),
+}
+
+
+def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options every sub-command that builds a scenario shares."""
+    parser.add_argument('--scenario', metavar='YAML',
+                        help='scenario file merged over the default config/scenario.yaml')
+    parser.add_argument('--set', dest='overrides', metavar='KEY=VALUE', action='append',
+                        default=[], help='override one scenario value, e.g. '
+                        '--set channel.environment=urban (repeatable)')
+    parser.add_argument('--seed', type=int, help="master seed (default: the scenario's)")
+
+
+def scenario_from_args(args: argparse.Namespace):
+    from uav_goal_comm.core.config import load_scenario
+    overrides = list(args.overrides)
+    if args.seed is not None:
+        overrides.append(f'seed={args.seed}')
+    return load_scenario(args.scenario, overrides)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='uav-goal-comm', description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest='command', metavar='COMMAND', required=True)
+    for name, (module_name, help_text) in SUBCOMMANDS.items():
+        module = importlib.import_module(module_name)
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except ScenarioError as exc:
+        print(f'uav-goal-comm: scenario error: {exc}', file=sys.stderr)
+        return 2
+    except (ValueError, FileNotFoundError) as exc:
+        print(f'uav-goal-comm {args.command}: error: {exc}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,122 @@
+"""The downlink channel, Eqs. 1-6: LoS probability, path loss, Rayleigh fading, SNR, decoding.
+
+Batch-first: every array has a leading batch dimension B (B = 1 inside a ROS node).
+Model decisions the paper leaves open (README, "Scenario"):
+
+* P_LoS is the Al-Hourani form 1 / (1 + a exp(-b (theta - a))), theta in degrees (the paper's
+  Eq. 2 repeats C1, a typo).
+* In the default ``per_repetition`` LoS model every repetition draws LoS/NLoS with P_LoS and
+  its own Rayleigh fade |beta|^2 ~ Exp(1); ``mean_gain`` uses Eq. 3's P_LoS-weighted excess
+  loss instead (no LoS draw enters the SNR).
+* The path loss divides: SNR = P |beta|^2 / (PL eta sigma^2) (the paper's Eq. 4 multiplies).
+* t^Tr = N^CC / (B log2(1 + SNR)) with the SNR of that repetition.
+* The geometry of a TTI is the UAV position at the start of that TTI.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .config import Scenario
+from .repetition import RepetitionOutcome
+from .repetition import resolve_repetitions
+
+SPEED_OF_LIGHT_MPS = 299_792_458.0
+
+
+def db_to_linear(db: np.ndarray | float) -> np.ndarray | float:
+    return 10.0 ** (np.asarray(db, dtype=np.float64) / 10.0)
+
+
+def linear_to_db(linear: np.ndarray | float) -> np.ndarray | float:
+    with np.errstate(divide='ignore'):
+        return 10.0 * np.log10(linear)
+
+
+class LinkBudget(NamedTuple):
+    """Per-episode link state at the start of a TTI, all (B,)."""
+
+    distance_m: np.ndarray
+    elevation_deg: np.ndarray
+    p_los: np.ndarray
+    mean_snr_los: np.ndarray       #: mean SNR (linear) of a LoS repetition, E|beta|^2 = 1
+    mean_snr_nlos: np.ndarray      #: mean SNR (linear) of an NLoS repetition
+
+
+class ChannelOutcome(NamedTuple):
+    """What happened to one TTI's command on the downlink, batch-first."""
+
+    repetition: RepetitionOutcome  #: decode time, ACK/NACK, repetitions sent
+    snr_db: np.ndarray             #: (B, K_cap) SNR of every potential repetition
+    los: np.ndarray                #: (B, K_cap) bool, LoS state of every potential repetition
+    link: LinkBudget
+
+
+class DownlinkChannel:
+    """BS -> UAV downlink with proactive repetition. Owns its random stream."""
+
+    def __init__(self, scenario: Scenario, rng: np.random.Generator):
+        ch = scenario.channel
+        env = scenario.environment
+        self.k_cap = scenario.k_cap
+        self.tti_s = scenario.timing.tti_s
+        self.repetition_interval_s = scenario.timing.repetition_interval_s
+        self.bs_position_m = np.asarray(scenario.geometry.bs_position_m, dtype=np.float64)
+        self.los_a = env.a
+        self.los_b = env.b
+        self.eta_los = db_to_linear(env.eta_los_db)
+        self.eta_nlos = db_to_linear(env.eta_nlos_db)
+        self.per_repetition_los = ch.los_model == 'per_repetition'
+        self.alpha = ch.path_loss_exponent
+        self.wavenumber_per_m = 4.0 * np.pi * ch.carrier_hz / SPEED_OF_LIGHT_MPS
+        self.tx_over_noise = db_to_linear(ch.tx_power_dbm - ch.noise_power_dbm)
+        self.snr_threshold = db_to_linear(ch.snr_threshold_db)
+        self.packet_bits = 8.0 * ch.packet_bytes
+        self.bandwidth_hz = ch.bandwidth_hz
+        self.rng = rng
+
+    def link_budget(self, uav_position_m: np.ndarray) -> LinkBudget:
+        """Distance, elevation, P_LoS and mean SNRs for UAV positions (B, 3)."""
+        offset = np.asarray(uav_position_m, dtype=np.float64) - self.bs_position_m
+        distance = np.sqrt(np.sum(offset * offset, axis=-1))
+        distance = np.maximum(distance, 1e-3)  # the BS antenna's near field: never 0
+        elevation = np.degrees(np.arcsin(np.clip(offset[..., 2] / distance, -1.0, 1.0)))
+        p_los = 1.0 / (1.0 + self.los_a * np.exp(-self.los_b * (elevation - self.los_a)))
+        path_loss = (self.wavenumber_per_m * distance) ** self.alpha
+        snr_unit = self.tx_over_noise / path_loss
+        if self.per_repetition_los:
+            mean_los = snr_unit / self.eta_los
+            mean_nlos = snr_unit / self.eta_nlos
+        else:  # Eq. 3: one P_LoS-weighted excess loss for every repetition
+            eta_mean = p_los * self.eta_los + (1.0 - p_los) * self.eta_nlos
+            mean_los = mean_nlos = snr_unit / eta_mean
+        return LinkBudget(distance, elevation, p_los, mean_los, mean_nlos)
+
+    def decode_probability(self, uav_position_m: np.ndarray) -> np.ndarray:
+        """Closed-form probability that one repetition's SNR exceeds the threshold (B,)."""
+        link = self.link_budget(uav_position_m)
+        p_los = link.p_los if self.per_repetition_los else 1.0
+        return (p_los * np.exp(-self.snr_threshold / link.mean_snr_los) +
+                (1.0 - p_los) * np.exp(-self.snr_threshold / link.mean_snr_nlos))
+
+    def transmit(self, uav_position_m: np.ndarray, k_max: np.ndarray) -> ChannelOutcome:
+        """Send one TTI's command with up to ``k_max`` (B,) repetitions.
+
+        Exactly 2 x B x K_cap numbers are drawn every TTI whatever ``k_max`` is, so the
+        channel's stream does not depend on the policy.
+        """
+        link = self.link_budget(uav_position_m)
+        batch = link.distance_m.shape[0]
+        los_draw = self.rng.random((batch, self.k_cap))
+        fade = self.rng.standard_exponential((batch, self.k_cap))
+        los = los_draw < link.p_los[:, None]
+        mean_snr = np.where(los, link.mean_snr_los[:, None], link.mean_snr_nlos[:, None])
+        snr = mean_snr * fade
+        decodable = snr > self.snr_threshold
+        with np.errstate(divide='ignore'):
+            t_tr_s = self.packet_bits / (self.bandwidth_hz * np.log2(1.0 + snr))
+        repetition = resolve_repetitions(decodable, t_tr_s, k_max, self.repetition_interval_s,
+                                         self.tti_s)
+        return ChannelOutcome(repetition, linear_to_db(snr), los, link)

@@ -1,0 +1,97 @@
+"""Monte-Carlo evaluation of a policy: tracking success probability for many d_th at once.
+
+Every policy evaluated with the same seed sees the same channel and target draws (the
+streams do not depend on the actions), so comparisons between policies are paired.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .config import Scenario
+from .env import BatchEnv
+from .reward import success_probability
+
+Z_95 = 1.959963984540054
+
+
+@dataclass(frozen=True)
+class EvaluationResult:
+    policy: str
+    thresholds_m: tuple[float, ...]
+    episodes: int
+    seed: int
+    success: np.ndarray                 #: (episodes, M) per-episode success probability
+    mean_reward: float                  #: mean R_n = V(d_n) at the scenario's d_th
+    transmissions_per_tti: float        #: mean repetitions sent per TTI
+    decode_rate: float                  #: fraction of TTIs whose command was decoded
+
+    @property
+    def success_mean(self) -> np.ndarray:
+        return self.success.mean(axis=0)
+
+    @property
+    def success_ci95(self) -> np.ndarray:
+        """Half-width of the normal-approximation 95% confidence interval of the mean."""
+        if self.episodes < 2:
+            return np.full(len(self.thresholds_m), np.nan)
+        return Z_95 * self.success.std(axis=0, ddof=1) / np.sqrt(self.episodes)
+
+    def as_dict(self) -> dict:
+        return {
+            'policy': self.policy, 'episodes': self.episodes, 'seed': self.seed,
+            'thresholds_m': list(self.thresholds_m),
+            'success_mean': self.success_mean.tolist(),
+            'success_ci95': self.success_ci95.tolist(),
+            'mean_reward': self.mean_reward,
+            'transmissions_per_tti': self.transmissions_per_tti,
+            'decode_rate': self.decode_rate,
+        }
+
+
+def evaluate_policy(policy, scenario: Scenario, episodes: int = 1000,
+                    thresholds_m: Sequence[float] | None = None, batch_size: int = 1000,
+                    seed: int | None = None) -> EvaluationResult:
+    """Run ``episodes`` episodes of ``policy`` (anything with ``act(observation)``).
+
+    Episodes run ``batch_size`` at a time; the success probability of Eq. 12 is computed
+    for every threshold in ``thresholds_m`` (default: the scenario's d_th).
+    """
+    if episodes < 1:
+        raise ValueError(f'episodes must be >= 1, got {episodes}')
+    thresholds = tuple(float(t) for t in (thresholds_m if thresholds_m is not None
+                                          else [scenario.task.distance_threshold_m]))
+    seed = scenario.seed if seed is None else seed
+    batch = min(batch_size, episodes)
+    env = BatchEnv(scenario, batch, seed=seed)
+    N, L = scenario.timing.episode_ttis, scenario.timing.subsamples_per_tti
+    results, rewards, transmissions, decoded = [], [], 0.0, 0.0
+    done_episodes = 0
+    while done_episodes < episodes:
+        observation = env.reset()
+        if hasattr(policy, 'reset'):
+            policy.reset(batch)
+        distances = np.empty((batch, N, L))
+        reward_sum = np.zeros(batch)
+        for n in range(N):
+            action = policy.act(observation)
+            step = env.step(action.velocity_mps, action.k_max)
+            observation = step.observation
+            distances[:, n, :] = step.info.distances_m
+            reward_sum += step.reward
+            transmissions += step.info.channel.repetition.transmissions.sum()
+            decoded += step.info.channel.repetition.decoded.sum()
+        take = min(batch, episodes - done_episodes)
+        results.append(success_probability(distances[:take], thresholds))
+        rewards.append(reward_sum[:take] / N)
+        done_episodes += take
+    total_ttis = N * batch * len(results)
+    return EvaluationResult(
+        policy=getattr(policy, 'name', type(policy).__name__), thresholds_m=thresholds,
+        episodes=episodes, seed=seed, success=np.concatenate(results, axis=0),
+        mean_reward=float(np.concatenate(rewards).mean()),
+        transmissions_per_tti=float(transmissions / total_ttis),
+        decode_rate=float(decoded / total_ttis))

@@ -1,0 +1,38 @@
+"""The task's value of a distance (Eqs. 10-11) and tracking success (Eq. 12)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def sign_step(x: np.ndarray) -> np.ndarray:
+    """f(x) of Eq. 11: 1 for x >= 0, -1 for x < 0."""
+    return np.where(np.asarray(x) >= 0.0, 1.0, -1.0)
+
+
+def distance_value(distance_m: np.ndarray, threshold_m: float) -> np.ndarray:
+    """V(d) of Eq. 10: 1 when d <= d_th, else e^(d_th - d) - 1 in (-1, 0)."""
+    gap = threshold_m - np.asarray(distance_m, dtype=np.float64)
+    return ((-sign_step(gap) + 1.0) * (np.exp(np.minimum(gap, 0.0)) - 2.0)) / 2.0 + 1.0
+
+
+def tracking_success(distance_m: np.ndarray, threshold_m: float) -> np.ndarray:
+    """Indicator d <= d_th, elementwise."""
+    return np.asarray(distance_m) <= threshold_m
+
+
+def success_probability(distances_m: np.ndarray, thresholds_m) -> np.ndarray:
+    """Per-episode success probability of objective P1 over the N x L sub-samples.
+
+    Args:
+      distances_m: (B, N, L) distances of B episodes.
+      thresholds_m: scalar or (M,) thresholds.
+    Returns:
+      (B,) for a scalar threshold, (B, M) for M thresholds.
+    """
+    d = np.asarray(distances_m)
+    flat = d.reshape(d.shape[0], -1)
+    thr = np.asarray(thresholds_m, dtype=np.float64)
+    if thr.ndim == 0:
+        return np.mean(flat <= thr, axis=1)
+    return np.stack([np.mean(flat <= t, axis=1) for t in thr], axis=1)

@@ -1,0 +1,93 @@
+"""Target trajectories: piecewise-constant velocity per TTI, x-y plane, z fixed.
+
+Each model owns its random stream and draws a fixed number of numbers per TTI. The velocity
+for the coming TTI is drawn at the end of the previous one (at reset for the first), so it is
+known before the TTI is flown -- only the velocity-oracle reference policy looks at it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import Scenario
+from .kinematics import subsample_offsets_s
+
+
+class TargetModel:
+    """Common state and motion; subclasses draw the velocities."""
+
+    def __init__(self, scenario: Scenario, batch_size: int, rng: np.random.Generator):
+        self.start_m = np.asarray(scenario.geometry.target_start_m, dtype=np.float64)
+        self.offsets_s = subsample_offsets_s(scenario)
+        self.batch_size = batch_size
+        self.rng = rng
+        self.reset()
+
+    def reset(self) -> None:
+        self.position_m = np.tile(self.start_m, (self.batch_size, 1))
+        #: velocity over the coming TTI, m/s (z always 0)
+        self.velocity_mps = np.zeros((self.batch_size, 3))
+        self._reset_motion()
+
+    def step(self) -> np.ndarray:
+        """Move one TTI; return the (B, L, 3) sub-sample positions and draw the next velocity."""
+        subsamples = (self.position_m[:, None, :]
+                      + self.velocity_mps[:, None, :] * self.offsets_s[None, :, None])
+        self.position_m = subsamples[:, -1, :].copy()
+        self._advance_motion()
+        return subsamples
+
+    def _reset_motion(self) -> None:
+        raise NotImplementedError
+
+    def _advance_motion(self) -> None:
+        raise NotImplementedError
+
+
+class GaussMarkovTarget(TargetModel):
+    """v_n = a v_{n-1} + sqrt(1 - a^2) sigma w_n per axis, w_n ~ N(0, 1), from v_0 = 0."""
+
+    def __init__(self, scenario: Scenario, batch_size: int, rng: np.random.Generator):
+        cfg = scenario.target.gauss_markov
+        self.memory = cfg.memory
+        self.innovation_mps = np.sqrt(1.0 - cfg.memory ** 2) * cfg.sigma_mps
+        super().__init__(scenario, batch_size, rng)
+
+    def _reset_motion(self) -> None:
+        self._advance_motion()  # v_1 from v_0 = 0 (starting at rest)
+
+    def _advance_motion(self) -> None:
+        w = self.rng.standard_normal((self.batch_size, 2))
+        self.velocity_mps[:, :2] = self.memory * self.velocity_mps[:, :2] + self.innovation_mps * w
+
+
+class RandomTurnsTarget(TargetModel):
+    """Constant speed; each TTI the heading turns with probability p by U(-max, max)."""
+
+    def __init__(self, scenario: Scenario, batch_size: int, rng: np.random.Generator):
+        cfg = scenario.target.random_turns
+        self.speed_mps = cfg.speed_mps
+        self.turn_probability = cfg.turn_probability
+        self.max_turn_rad = np.radians(cfg.max_turn_deg)
+        super().__init__(scenario, batch_size, rng)
+
+    def _reset_motion(self) -> None:
+        self.heading_rad = self.rng.uniform(0.0, 2.0 * np.pi, self.batch_size)
+        self._set_velocity()
+
+    def _advance_motion(self) -> None:
+        turn = self.rng.random(self.batch_size) < self.turn_probability
+        angle = self.rng.uniform(-self.max_turn_rad, self.max_turn_rad, self.batch_size)
+        self.heading_rad = self.heading_rad + np.where(turn, angle, 0.0)
+        self._set_velocity()
+
+    def _set_velocity(self) -> None:
+        self.velocity_mps[:, 0] = self.speed_mps * np.cos(self.heading_rad)
+        self.velocity_mps[:, 1] = self.speed_mps * np.sin(self.heading_rad)
+
+
+TARGET_MODELS = {'gauss_markov': GaussMarkovTarget, 'random_turns': RandomTurnsTarget}
+
+
+def make_target(scenario: Scenario, batch_size: int, rng: np.random.Generator) -> TargetModel:
+    return TARGET_MODELS[scenario.target.model](scenario, batch_size, rng)

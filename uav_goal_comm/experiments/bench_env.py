@@ -1,0 +1,95 @@
+"""Benchmark: batch-env throughput in env-TTIs/s (each TTI with its L sub-samples).
+
+Prints the figures and writes them as JSON. Run as ``uav-goal-comm bench-env`` or
+``python -m uav_goal_comm.experiments.bench_env``. Target: >= 1,000,000 env-TTIs/s at
+B = 4096 on a 2-core machine. Quoted figures are medians over repeats.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import platform
+import statistics
+import sys
+import time
+
+import numpy as np
+
+from uav_goal_comm.cli import add_scenario_arguments
+from uav_goal_comm.cli import scenario_from_args
+from uav_goal_comm.core.env import BatchEnv
+from uav_goal_comm.core.policies import PController
+
+TARGET_TTIS_PER_S = 1_000_000
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--batch-sizes', type=int, nargs='+', default=[1, 64, 1024, 4096])
+    parser.add_argument('--ttis', type=int, default=300, help='TTIs per repeat and batch size')
+    parser.add_argument('--repeats', type=int, default=5)
+    parser.add_argument('--out', type=Path, default=Path('results/bench_env.json'))
+    add_scenario_arguments(parser)
+
+
+def measure(scenario, batch_size: int, ttis: int, repeats: int, with_policy: bool) -> dict:
+    env = BatchEnv(scenario, batch_size)
+    rng = np.random.default_rng(0)
+    actions = rng.integers(0, env.action_space.n, (ttis, batch_size))
+    policy = PController(scenario)
+    rates = []
+    for _ in range(repeats):
+        observation = env.reset()
+        start = time.perf_counter()
+        for n in range(ttis):
+            if with_policy:
+                action = policy.act(observation)
+                result = env.step(action.velocity_mps, action.k_max)
+            else:
+                result = env.step_index(actions[n])
+            observation = result.observation
+            if result.done:
+                observation = env.reset()
+        rates.append(batch_size * ttis / (time.perf_counter() - start))
+    return {'batch_size': batch_size, 'with_policy': with_policy,
+            'median_env_ttis_per_s': statistics.median(rates),
+            'min_env_ttis_per_s': min(rates), 'max_env_ttis_per_s': max(rates),
+            'repeats': repeats, 'ttis_per_repeat': ttis}
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = scenario_from_args(args)
+    rows = []
+    print(f'batch env, L = {scenario.timing.subsamples_per_tti} sub-samples, K_cap = '
+          f'{scenario.k_cap}, median of {args.repeats} x {args.ttis} TTIs')
+    print(f'{"B":>6}  {"actions":>13}  {"env-TTIs/s":>12}')
+    for batch_size in args.batch_sizes:
+        for with_policy in (False, True):
+            row = measure(scenario, batch_size, args.ttis, args.repeats, with_policy)
+            rows.append(row)
+            label = 'p_controller' if with_policy else 'random index'
+            print(f'{batch_size:6d}  {label:>13}  {row["median_env_ttis_per_s"]:12,.0f}')
+    at_4096 = [r for r in rows if r['batch_size'] == 4096 and not r['with_policy']]
+    summary = {
+        'benchmark': 'batch_env_throughput', 'unit': 'env-TTIs/s',
+        'target_env_ttis_per_s_at_4096': TARGET_TTIS_PER_S,
+        'met_target': bool(at_4096 and at_4096[0]['median_env_ttis_per_s'] >= TARGET_TTIS_PER_S),
+        'rows': rows,
+        'machine': {'cpus': os.cpu_count(), 'python': sys.version.split()[0],
+                    'numpy': np.__version__, 'platform': platform.platform()},
+    }
+    if at_4096:
+        print(f'B = 4096: {at_4096[0]["median_env_ttis_per_s"]:,.0f} env-TTIs/s '
+              f'(target {TARGET_TTIS_PER_S:,}: {"met" if summary["met_target"] else "NOT met"})')
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(summary, indent=2) + '\n')
+    print(f'wrote {args.out}')
+    return 0
+
+
+if __name__ == '__main__':
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    sys.exit(run(parser.parse_args()))

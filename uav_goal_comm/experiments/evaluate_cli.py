@@ -1,0 +1,61 @@
+"""``uav-goal-comm evaluate``: success probability of a policy for any set of d_th."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from uav_goal_comm.cli import add_scenario_arguments
+from uav_goal_comm.cli import scenario_from_args
+from uav_goal_comm.core.evaluation import evaluate_policy
+from uav_goal_comm.core.policies import PController
+from uav_goal_comm.core.policies import RandomPolicy
+from uav_goal_comm.core.policies import VelocityOracle
+from uav_goal_comm.core.rng import stream
+
+#: policy name -> factory(scenario, args); other modules (e.g. the DQN) may add entries
+POLICIES = {
+    'p_controller': lambda s, a: PController(s, k_max=a.k_max),
+    'velocity_oracle': lambda s, a: VelocityOracle(s, k_max=a.k_max),
+    'random': lambda s, a: RandomPolicy(s, stream(s.seed, 'policy')),
+}
+
+DEFAULT_THRESHOLDS_M = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--policy', choices=sorted(POLICIES), default='p_controller')
+    parser.add_argument('--k-max', type=int, default=None,
+                        help='fixed K^max (p_controller: default p_controller.k_max; '
+                        'velocity_oracle: default the largest allowed)')
+    parser.add_argument('--episodes', type=int, default=1000)
+    parser.add_argument('--d-th', type=float, nargs='+', default=list(DEFAULT_THRESHOLDS_M),
+                        metavar='M', help='distance thresholds d_th in metres')
+    parser.add_argument('--json', type=Path, help='also write the result as JSON here')
+    add_scenario_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = scenario_from_args(args)
+    if args.episodes < 1:
+        raise ValueError(f'--episodes must be >= 1, got {args.episodes}')
+    if any(not np.isfinite(t) or t <= 0 for t in args.d_th):
+        raise ValueError(f'--d-th values must be positive and finite, got {args.d_th}')
+    policy = POLICIES[args.policy](scenario, args)
+    result = evaluate_policy(policy, scenario, args.episodes, args.d_th)
+    print(f'policy {result.policy}: {result.episodes} episodes, seed {result.seed}, '
+          f'environment {scenario.channel.environment}')
+    print(f'{"d_th [m]":>9}  {"P(success)":>10}  {"95% CI":>8}')
+    for t, m, ci in zip(result.thresholds_m, result.success_mean, result.success_ci95):
+        print(f'{t:9.2f}  {m:10.4f}  +-{ci:6.4f}')
+    print(f'transmissions per TTI {result.transmissions_per_tti:.3f}, '
+          f'decoded TTIs {result.decode_rate:.4f}, mean reward {result.mean_reward:.4f}')
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        payload = result.as_dict() | {'scenario': scenario.to_dict()}
+        args.json.write_text(json.dumps(payload, indent=2) + '\n')
+        print(f'wrote {args.json}')
+    return 0
