@@ -216,8 +216,11 @@ def load_scenario(path: str | os.PathLike | None = None,
     source = 'default scenario'
     if path is not None:
         user = _read_yaml(Path(path))
-        base = _merge(base, user, prefix='')
         source = str(path)
+        try:
+            base = _merge(base, user, prefix='')
+        except ScenarioError as exc:
+            raise ScenarioError(f'{source}: {exc}') from None
     if overrides:
         base = apply_overrides(base, overrides)
     return scenario_from_dict(base, source=source)
@@ -317,7 +320,7 @@ def _merge(base: Any, user: Any, prefix: str) -> Any:
             if prefix == 'environments.':
                 merged[key] = value
                 continue
-            raise ScenarioError(f'unknown key {prefix}{key!r}; allowed here: {sorted(base)}')
+            raise ScenarioError(f'unknown key {prefix + key!r}; allowed here: {sorted(base)}')
         merged[key] = _merge(base[key], value, f'{prefix}{key}.')
     return merged
 
