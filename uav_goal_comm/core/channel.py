@@ -80,7 +80,7 @@ class DownlinkChannel:
     def link_budget(self, uav_position_m: np.ndarray) -> LinkBudget:
         """Distance, elevation, P_LoS and mean SNRs for UAV positions (B, 3)."""
         offset = np.asarray(uav_position_m, dtype=np.float64) - self.bs_position_m
-        distance = np.sqrt(np.sum(offset * offset, axis=-1))
+        distance = np.sqrt(offset[..., 0] ** 2 + offset[..., 1] ** 2 + offset[..., 2] ** 2)
         distance = np.maximum(distance, 1e-3)  # the BS antenna's near field: never 0
         elevation = np.degrees(np.arcsin(np.clip(offset[..., 2] / distance, -1.0, 1.0)))
         p_los = 1.0 / (1.0 + self.los_a * np.exp(-self.los_b * (elevation - self.los_a)))
@@ -104,19 +104,20 @@ class DownlinkChannel:
     def transmit(self, uav_position_m: np.ndarray, k_max: np.ndarray) -> ChannelOutcome:
         """Send one TTI's command with up to ``k_max`` (B,) repetitions.
 
-        Exactly 2 x B x K_cap numbers are drawn every TTI whatever ``k_max`` is, so the
+        Exactly 2 x K_cap x B numbers are drawn every TTI whatever ``k_max`` is, so the
         channel's stream does not depend on the policy.
         """
         link = self.link_budget(uav_position_m)
         batch = link.distance_m.shape[0]
-        los_draw = self.rng.random((batch, self.k_cap))
-        fade = self.rng.standard_exponential((batch, self.k_cap))
-        los = los_draw < link.p_los[:, None]
-        mean_snr = np.where(los, link.mean_snr_los[:, None], link.mean_snr_nlos[:, None])
-        snr = mean_snr * fade
+        # Repetition-major (K_cap, B) layout: reductions over repetitions become elementwise
+        # operations over rows. Outputs are (B, K_cap) views.
+        los_draw = self.rng.random((self.k_cap, batch))
+        fade = self.rng.standard_exponential((self.k_cap, batch))
+        los = los_draw < link.p_los
+        snr = np.where(los, link.mean_snr_los, link.mean_snr_nlos) * fade
         decodable = snr > self.snr_threshold
         with np.errstate(divide='ignore'):
             t_tr_s = self.packet_bits / (self.bandwidth_hz * np.log2(1.0 + snr))
         repetition = resolve_repetitions(decodable, t_tr_s, k_max, self.repetition_interval_s,
-                                         self.tti_s)
-        return ChannelOutcome(repetition, linear_to_db(snr), los, link)
+                                         self.tti_s, repetition_major=True)
+        return ChannelOutcome(repetition, linear_to_db(snr).T, los.T, link)

@@ -60,6 +60,16 @@ class StepResult(NamedTuple):
     info: StepInfo
 
 
+def subsample_distances(uav_subsamples_m: np.ndarray,
+                        target_subsamples_m: np.ndarray) -> np.ndarray:
+    """(B, L) Euclidean distances d_{n,l} (Eq. 9) of (B, L, 3) positions, summed per axis."""
+    total = np.zeros(uav_subsamples_m.shape[:-1])
+    for axis in range(3):
+        gap = uav_subsamples_m[..., axis] - target_subsamples_m[..., axis]
+        total += gap * gap
+    return np.sqrt(total)
+
+
 class BatchEnv:
     """B independent episodes advancing together; every episode lasts N TTIs."""
 
@@ -124,8 +134,7 @@ class BatchEnv:
         decode_time = channel.repetition.decode_time_s
         uav_sub = self.uav.step(velocity_mps, decode_time)
         target_sub = self.target.step()
-        gap = uav_sub - target_sub
-        distances = np.sqrt(np.sum(gap * gap, axis=-1))
+        distances = subsample_distances(uav_sub, target_sub)
         reward = distance_value(distances[:, -1], self.distance_threshold_m)
         self.tti_index += 1
         self._previous_velocity = velocity_mps.copy()

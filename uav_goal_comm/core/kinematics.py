@@ -45,21 +45,25 @@ class UavKinematics:
           command_velocity_mps: (B, 3) velocity of this TTI's command.
           decode_time_s: (B,) when it was decoded after the TTI start, +inf if it was not.
         """
-        t = self.offsets_s[None, :]                                   # (1, L)
+        t = self.offsets_s[None, :]                                      # (1, L)
         decoded = np.isfinite(decode_time_s)
-        decode = np.where(decoded, decode_time_s, self.tti_s)[:, None]  # (B, 1)
-        old_end = np.where(decoded[:, None], np.minimum(self.active_expiry_s[:, None], decode),
-                           self.active_expiry_s[:, None])
-        old_time = np.maximum(np.minimum(t, old_end), 0.0)            # (B, L)
-        new_time = np.where(decoded[:, None],
-                            np.maximum(np.minimum(t, decode + self.command_duration_s) - decode,
-                                       0.0), 0.0)
-        subsamples = (self.position_m[:, None, :]
-                      + self.active_velocity_mps[:, None, :] * old_time[:, :, None]
-                      + np.asarray(command_velocity_mps, dtype=np.float64)[:, None, :]
-                      * new_time[:, :, None])
+        # An undecoded command is treated as decoded at T: it then runs for no sub-sample.
+        decode = np.where(decoded, decode_time_s, self.tti_s)            # (B,)
+        old_end = np.minimum(self.active_expiry_s, decode)[:, None]      # >= 0
+        old_time = np.minimum(t, old_end)                                 # (B, L), >= 0
+        new_time = np.maximum(np.minimum(t, (decode + self.command_duration_s)[:, None])
+                              - decode[:, None], 0.0)
+        command_velocity_mps = np.asarray(command_velocity_mps, dtype=np.float64)
+        # Axis-major (3, B, L) layout: contiguous per-axis arithmetic is several times faster
+        # than broadcasting over a trailing axis of 3; callers get a (B, L, 3) view.
+        axis_major = np.empty((3,) + old_time.shape)
+        for axis in range(3):
+            axis_major[axis] = (self.position_m[:, axis, None]
+                                + self.active_velocity_mps[:, axis, None] * old_time
+                                + command_velocity_mps[:, axis, None] * new_time)
+        subsamples = axis_major.transpose(1, 2, 0)
         self.position_m = subsamples[:, -1, :].copy()
-        expiry = np.where(decoded, decode[:, 0] + self.command_duration_s,
+        expiry = np.where(decoded, decode + self.command_duration_s,
                           self.active_expiry_s) - self.tti_s
         velocity = np.where(decoded[:, None], command_velocity_mps, self.active_velocity_mps)
         running = expiry > 0.0

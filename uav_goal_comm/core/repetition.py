@@ -24,7 +24,8 @@ class RepetitionOutcome(NamedTuple):
 
 
 def resolve_repetitions(decodable: np.ndarray, t_tr_s: np.ndarray, k_max: np.ndarray,
-                        repetition_interval_s: float, tti_s: float) -> RepetitionOutcome:
+                        repetition_interval_s: float, tti_s: float,
+                        repetition_major: bool = False) -> RepetitionOutcome:
     """Resolve one TTI of proactive repetition.
 
     Args:
@@ -33,15 +34,19 @@ def resolve_repetitions(decodable: np.ndarray, t_tr_s: np.ndarray, k_max: np.nda
       k_max: (B,) int, maximum repetition number of each episode's command, 1..K_cap.
       repetition_interval_s: T_rep.
       tti_s: T.
+      repetition_major: the two arrays are given as (K_cap, B) instead (faster); the
+        outputs are (B, K_cap) either way.
     """
-    k_cap = decodable.shape[1]
+    if not repetition_major:
+        decodable, t_tr_s = decodable.T, t_tr_s.T
+    k_cap = decodable.shape[0]
     k_max = np.asarray(k_max)
-    start_s = np.arange(k_cap, dtype=np.float64) * repetition_interval_s
-    finish_s = start_s + t_tr_s
-    allowed = np.arange(1, k_cap + 1) <= k_max[:, None]
+    start_s = (np.arange(k_cap, dtype=np.float64) * repetition_interval_s)[:, None]
+    finish_s = start_s + t_tr_s                                          # (K_cap, B)
+    allowed = np.arange(1, k_cap + 1)[:, None] <= k_max[None, :]
     in_time = decodable & allowed & (finish_s <= tti_s)
-    decode_time = np.min(np.where(in_time, finish_s, np.inf), axis=1)
+    decode_time = np.min(np.where(in_time, finish_s, np.inf), axis=0)
     decoded = np.isfinite(decode_time)
-    sent = allowed & (start_s < decode_time[:, None])
+    sent = allowed & (start_s < decode_time[None, :])
     ack = sent & in_time
-    return RepetitionOutcome(decoded, decode_time, sent, ack, np.sum(sent, axis=1))
+    return RepetitionOutcome(decoded, decode_time, sent.T, ack.T, np.sum(sent, axis=0))

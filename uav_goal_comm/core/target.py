@@ -31,8 +31,11 @@ class TargetModel:
 
     def step(self) -> np.ndarray:
         """Move one TTI; return the (B, L, 3) sub-sample positions and draw the next velocity."""
-        subsamples = (self.position_m[:, None, :]
-                      + self.velocity_mps[:, None, :] * self.offsets_s[None, :, None])
+        axis_major = np.empty((3, self.batch_size, len(self.offsets_s)))
+        for axis in range(3):  # per-axis (B, L) arithmetic, see UavKinematics.step
+            axis_major[axis] = (self.position_m[:, axis, None]
+                                + self.velocity_mps[:, axis, None] * self.offsets_s[None, :])
+        subsamples = axis_major.transpose(1, 2, 0)
         self.position_m = subsamples[:, -1, :].copy()
         self._advance_motion()
         return subsamples
