@@ -67,8 +67,9 @@ def spec(description: str, *, unit: str = '', gt: float | None = None,
 @dataclass(frozen=True)
 class TimingConfig:
     tti_s: float = spec('TTI length T', unit='s', gt=0.0)
-    episode_ttis: int = spec('TTIs per episode N', ge=1)
-    subsamples_per_tti: int = spec('distance sub-samples per TTI L (Eq. 12)', ge=1)
+    episode_ttis: int = spec('TTIs per episode N', ge=1, le=10_000_000)
+    subsamples_per_tti: int = spec('distance sub-samples per TTI L (Eq. 12)', ge=1,
+                                   le=100_000)
     repetition_interval_s: float = spec('spacing T_rep of proactive repetitions', unit='s',
                                         gt=0.0)
     command_duration_s: float = spec('execution period tau_E of a decoded command',
@@ -95,7 +96,7 @@ class ChannelConfig:
     snr_threshold_db: float = spec('decoding SNR threshold gamma^th', unit='dB', ge=-50.0,
                                    le=100.0)
     bandwidth_hz: float = spec('C&C bandwidth B^CC', unit='Hz', gt=0.0)
-    packet_bytes: int = spec('C&C packet size N^CC', unit='bytes', ge=1)
+    packet_bytes: int = spec('C&C packet size N^CC', unit='bytes', ge=1, le=10**9)
 
 
 @dataclass(frozen=True)
@@ -148,7 +149,7 @@ class PControllerConfig:
 
 @dataclass(frozen=True)
 class Scenario:
-    seed: int = spec('master seed', ge=0)
+    seed: int = spec('master seed', ge=0, lt=2**63)
     timing: TimingConfig = spec('time base')
     geometry: GeometryConfig = spec('positions')
     channel: ChannelConfig = spec('downlink channel')
@@ -267,7 +268,7 @@ def apply_overrides(data: dict[str, Any],
             key, _, raw = text.partition('=')
             try:
                 value = parse_yaml(raw)
-            except yaml.YAMLError as exc:
+            except Exception as exc:  # noqa: BLE001 -- see _read_yaml
                 raise ScenarioError(
                     f'override {text!r}: value is not valid YAML ({exc})') from None
             items.append((key.strip(), value))
@@ -294,8 +295,10 @@ def _read_yaml(path: Path) -> dict[str, Any]:
         raise ScenarioError(f'scenario file {path} is not UTF-8 text: {exc}') from None
     try:
         data = parse_yaml(text)
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f'scenario file {path} is not valid YAML: {exc}') from None
+    except Exception as exc:  # noqa: BLE001 -- YAMLError, but also e.g. ValueError of a bad
+        # timestamp or RecursionError of absurd nesting: all mean "not a valid document"
+        raise ScenarioError(f'scenario file {path} is not valid YAML: '
+                            f'{type(exc).__name__}: {exc}') from None
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -392,7 +395,10 @@ def _scalar(kind: type, value: Any, key: str, meta: Mapping[str, Any], source: s
                 raise ScenarioError(f'{source}: {key} = {value!r} must be an integer')
             value = int(value)
     else:
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:
+            raise ScenarioError(f'{source}: {key} = {value!r} is too large for a float') from None
         if not math.isfinite(value):
             raise ScenarioError(f'{source}: {key} = {value!r} must be finite')
     checks = {'gt': value > (meta.get('gt') or 0), 'ge': value >= (meta.get('ge') or 0),
