@@ -40,12 +40,16 @@ class PController(Policy):
     def __init__(self, scenario: Scenario, kp: float | None = None, k_max: int | None = None):
         self.action_space = ActionSpace(scenario.actions)
         self.kp = scenario.p_controller.kp if kp is None else float(kp)
+        if not (np.isfinite(self.kp) and self.kp > 0):
+            raise ValueError(f'P-controller kp must be positive and finite, got {kp!r}')
         self.k_max = scenario.p_controller.k_max if k_max is None else int(k_max)
         if self.k_max not in self.action_space.k_max_values:
             raise ValueError(f'P-controller k_max={self.k_max} is not in the action set '
                              f'{self.action_space.k_max_values.tolist()}')
         self.tti_s = scenario.timing.tti_s
         self.name = f'p_controller_kmax{self.k_max}'
+        if self.kp != scenario.p_controller.kp:
+            self.name += f'_kp{self.kp:g}'
 
     def act(self, observation: Observation) -> Action:
         raw = self.kp * observation.relative_position_m / self.tti_s

@@ -18,7 +18,7 @@ from uav_goal_comm.core.rng import stream
 
 #: policy name -> factory(scenario, args); other modules (e.g. the DQN) may add entries
 POLICIES = {
-    'p_controller': lambda s, a: PController(s, k_max=a.k_max),
+    'p_controller': lambda s, a: PController(s, kp=a.kp, k_max=a.k_max),
     'velocity_oracle': lambda s, a: VelocityOracle(s, k_max=a.k_max),
     'random': lambda s, a: RandomPolicy(s, stream(s.seed, 'policy')),
 }
@@ -31,6 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--k-max', type=int, default=None,
                         help='fixed K^max (p_controller: default p_controller.k_max; '
                         'velocity_oracle: default the largest allowed)')
+    parser.add_argument('--kp', type=float, default=None,
+                        help='p_controller gain (default: p_controller.kp of the scenario)')
     parser.add_argument('--episodes', type=int, default=1000)
     parser.add_argument('--d-th', type=float, nargs='+', default=list(DEFAULT_THRESHOLDS_M),
                         metavar='M', help='distance thresholds d_th in metres')
