@@ -14,3 +14,10 @@ def test_evaluate_cli_rejects_bad_override(capsys):
     assert main(['evaluate', '--episodes', '2', '--set', 'channel.carrier_hz=-1']) == 2
     err = capsys.readouterr().err
     assert 'channel.carrier_hz' in err and '-1' in err
+
+
+def test_scenario_cli_prints_the_resolved_yaml(capsys):
+    from uav_goal_comm.core.config import parse_yaml
+    assert main(['scenario', '--set', 'channel.environment=urban', '--seed', '4']) == 0
+    data = parse_yaml(capsys.readouterr().out)
+    assert data['channel']['environment'] == 'urban' and data['seed'] == 4

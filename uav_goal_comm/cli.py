@@ -14,6 +14,8 @@ from uav_goal_comm.core.config import ScenarioError
 
 #: name -> (module, one-line help)
 SUBCOMMANDS = {
+    'scenario': ('uav_goal_comm.experiments.scenario_cli',
+                 'print the resolved scenario YAML (default + --scenario + --set)'),
     'evaluate': ('uav_goal_comm.experiments.evaluate_cli',
                  'evaluate a policy: tracking success per d_th with 95% CIs'),
     'bench-env': ('uav_goal_comm.experiments.bench_env',

@@ -224,6 +224,7 @@ def load_scenario(path: str | os.PathLike | None = None,
             raise ScenarioError(f'{source}: {exc}') from None
     if overrides:
         base = apply_overrides(base, overrides)
+        source += ' with overrides'
     return scenario_from_dict(base, source=source)
 
 
