@@ -25,6 +25,13 @@ setup(
     entry_points={
         'console_scripts': [
             'uav-goal-comm = uav_goal_comm.cli:main',
+            # the ROS 2 nodes (`ros2 run uav_goal_comm <name>`)
+            'bs_agent = uav_goal_comm.nodes.bs_agent:main',
+            'channel = uav_goal_comm.nodes.channel:main',
+            'uav = uav_goal_comm.nodes.uav:main',
+            'target = uav_goal_comm.nodes.target:main',
+            'metrics = uav_goal_comm.nodes.metrics:main',
+            'sim_clock = uav_goal_comm.nodes.sim_clock:main',
         ],
     },
 )

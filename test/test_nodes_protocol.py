@@ -1,0 +1,109 @@
+"""The ROS-free parts of the node protocol: stamps, the inbox, validation, conversions."""
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
+import pytest
+
+from uav_goal_comm.core.config import load_scenario
+from uav_goal_comm.nodes import messages
+from uav_goal_comm.nodes import protocol
+
+
+def test_tti_clock_round_trips_and_rejects_off_grid_stamps():
+    clock = protocol.TtiClock(0.001, 100)
+    for k in (0, 1, 99, 100, 12345):
+        assert clock.index(clock.stamp_ns(k)) == k
+    assert clock.split(250) == (2, 50)
+    with pytest.raises(ValueError, match='not the start of a TTI'):
+        clock.index(1_500_000)
+    with pytest.raises(ValueError):
+        clock.index(-1_000_000)
+    with pytest.raises(ValueError, match='nanoseconds'):
+        protocol.TtiClock(1.5e-10, 10)
+
+
+def test_stamp_conversion_is_exact_beyond_one_second():
+    ns = 7 * protocol.NS_PER_S + 123_000_000
+    assert protocol.stamp_to_ns(*protocol.ns_to_stamp(ns)) == ns
+    assert messages.stamp_ns(messages.header(ns)) == ns
+
+
+def test_inbox_takes_only_the_expected_tti_once():
+    inbox = protocol.Inbox(('a', 'b'))
+    assert 'no message is expected' in inbox.offer('a', 0, 'x')
+    inbox.expect('a', 3)
+    inbox.expect('b', 3)
+    assert 'expected TTI 3' in inbox.offer('a', 2, 'old')
+    assert inbox.offer('a', 3, 'good') is None
+    assert 'duplicate' in inbox.offer('a', 3, 'again')
+    assert not inbox.ready()
+    assert inbox.offer('b', 3, 'b3') is None
+    assert inbox.ready() and inbox.values['a'] == 'good'
+    inbox.expect('a', 4)
+    assert not inbox.ready('a')
+
+
+def test_check_command_rejects_bad_velocity_and_k_max():
+    low, high = np.array([-2000.0, -2000.0, 0.0]), np.array([2000.0, 2000.0, 0.0])
+    velocity, k_max = protocol.check_command([500.0, -2000.0, 0.0], 3.0, low, high, 10)
+    assert velocity.tolist() == [500.0, -2000.0, 0.0] and k_max == 3
+    for bad_velocity in ([math.nan, 0, 0], [math.inf, 0, 0], [2500.0, 0, 0], [0, 0, 1.0]):
+        with pytest.raises(ValueError, match='velocity_mps'):
+            protocol.check_command(bad_velocity, 1.0, low, high, 10)
+    for bad_k in (0.0, 11.0, 2.5, math.nan, -1.0):
+        with pytest.raises(ValueError, match='k_max'):
+            protocol.check_command([0, 0, 0], bad_k, low, high, 10)
+
+
+def test_ack_message_round_trips_float64_exactly():
+    for decode_time in (0.1e-3 + 1e-17, 0.000123456789012345678, math.inf):
+        ack = [False, True] if math.isfinite(decode_time) else [False, False, False]
+        msg = messages.ack_message(5_000_000, decode_time, ack, 3)
+        parsed = messages.parse_ack(msg, 10)
+        assert parsed['decode_time_s'] == decode_time
+        assert parsed['ack'] == ack and parsed['transmissions'] == len(ack)
+        assert parsed['decoded'] == math.isfinite(decode_time)
+
+
+def test_parse_ack_rejects_inconsistent_messages():
+    msg = messages.ack_message(0, 0.0002, [True], 1)
+    msg.status[0].values[4].value = 'NACK'  # decoded but no ACK
+    with pytest.raises(ValueError, match='inconsistent'):
+        messages.parse_ack(msg, 10)
+    with pytest.raises(ValueError, match='no status'):
+        messages.parse_ack(DiagnosticArray(), 10)
+
+
+def test_pose_array_positions_checks_count_and_finiteness():
+    positions = np.arange(30, dtype=np.float64).reshape(10, 3) / 7.0
+    msg = messages.pose_array(0, positions)
+    assert np.array_equal(messages.pose_array_positions(msg, 10, 'x'), positions)
+    with pytest.raises(ValueError, match='expected 9 poses'):
+        messages.pose_array_positions(msg, 9, 'x')
+    msg.poses[4].position.y = math.nan
+    with pytest.raises(ValueError, match='non-finite'):
+        messages.pose_array_positions(msg, 10, 'x')
+
+
+def test_every_subscribed_topic_has_a_publisher_and_matches_are_counted():
+    for key, topic in protocol.TOPICS.items():
+        assert topic.publishers, key
+        assert not topic.name.startswith('/') or key == 'clock'
+    publishes, subscribes = protocol.expected_matches('bs_agent')
+    assert publishes == {'ready': 1, 'done': 1, 'bs_command': 1}
+    assert subscribes == {'status': 1, 'uav_pose': 1, 'target_odom': 1, 'channel_ack': 1}
+    clock_pub, clock_sub = protocol.expected_matches('sim_clock')
+    assert clock_pub['status'] == 5 and clock_sub['done'] == 5
+
+
+def test_fingerprint_changes_with_the_scenario_and_ready_round_trips():
+    base = load_scenario()
+    assert protocol.scenario_fingerprint(base) == protocol.scenario_fingerprint(load_scenario())
+    assert protocol.scenario_fingerprint(base) != protocol.scenario_fingerprint(
+        base.with_overrides({'seed': 1}))
+    info = protocol.ReadyInfo('uav', 'uav', '/ns', 'abc')
+    assert protocol.parse_ready(protocol.ready_text(info)) == info
+    with pytest.raises(ValueError):
+        protocol.parse_ready('intruder|x|/|abc')

@@ -1,0 +1,147 @@
+"""The six nodes in one process (one executor, a private Context) against the core env."""
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray
+from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import TwistStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+from rclpy.node import Node
+from std_msgs.msg import Header
+
+from uav_goal_comm.core.config import load_scenario
+from uav_goal_comm.core.evaluation import evaluate_policy
+from uav_goal_comm.core.policies import PController
+from uav_goal_comm.core.policies import VelocityOracle
+from uav_goal_comm.nodes import messages
+from uav_goal_comm.nodes import protocol
+from uav_goal_comm.nodes.inprocess import run_in_process
+from uav_goal_comm.nodes.reference import first_difference
+from uav_goal_comm.nodes.reference import reference_records
+
+OVERRIDES = ['timing.episode_ttis=20']
+EPISODES = 3
+
+
+def _run(domain_id, overrides=OVERRIDES, episodes=EPISODES, bs=None, **kwargs):
+    return run_in_process({'scenario_overrides': overrides},
+                          {'sim_clock': {'episodes': episodes}, 'bs_agent': bs or {}},
+                          domain_id=domain_id, timeout_s=120.0, **kwargs)
+
+
+@pytest.mark.parametrize('executor', ['single_threaded', 'events'])
+def test_ros_graph_equals_core_env_tti_by_tti(ros_domain_id, executor):
+    run = _run(ros_domain_id, executor=executor)
+    assert run.exit_codes == {role: 0 for role in run.exit_codes}
+    scenario = load_scenario(None, OVERRIDES)
+    reference = reference_records(scenario, PController(scenario), EPISODES)
+    assert len(run.records) == EPISODES * 20
+    assert first_difference(run.records, reference) is None
+    # lossy enough that both outcomes occur: the comparison covers decode and loss
+    assert {r['decoded'] for r in run.records} == {True, False}
+    # success agrees with the core evaluator (B = 1 runs the same draws)
+    expected = evaluate_policy(PController(scenario), scenario, EPISODES,
+                               run.summary['thresholds_m'], batch_size=1)
+    assert run.summary['success_mean'] == expected.success_mean.tolist()
+    assert run.summary['transmissions_per_tti'] == expected.transmissions_per_tti
+    assert all(n.rejected_total() == 0 for n in run.nodes.values())
+
+
+def test_other_seed_policy_and_start_order(ros_domain_id):
+    overrides = OVERRIDES + ['seed=7', 'channel.environment=highrise_urban']
+    order = ['metrics', 'uav', 'bs_agent', 'target', 'channel', 'sim_clock']
+    run = _run(ros_domain_id, overrides, episodes=2, start_order=order,
+               bs={'policy': 'velocity_oracle', 'k_max': 3})
+    assert set(run.exit_codes.values()) == {0}
+    scenario = load_scenario(None, overrides)
+    reference = reference_records(scenario, VelocityOracle(scenario, k_max=3), 2)
+    assert first_difference(run.records, reference) is None
+    assert {r['k_max'] for r in run.records} == {3}
+
+
+class Rogue(Node):
+    """Publishes malformed or wrongly stamped messages on every input topic of the graph
+    while the run is going on; every one of them must be rejected."""
+
+    def __init__(self, context, tti_clock, L):
+        super().__init__('rogue', context=context)
+        qos = messages.LOCKSTEP_QOS
+        self.tti_clock, self.L = tti_clock, L
+        self.pubs = {key: self.create_publisher(t, protocol.TOPICS[key].name, qos) for key, t in (
+            ('open', Header), ('done', Header), ('uav_pose', PoseStamped),
+            ('target_odom', Odometry), ('bs_command', TwistStamped),
+            ('channel_command', TwistStamped), ('channel_ack', DiagnosticArray),
+            ('uav_subsamples', PoseArray), ('target_subsamples', PoseArray))}
+        self.create_subscription(Header, protocol.TOPICS['open'].name, self._on_open, qos)
+        self.sent = 0
+
+    def _on_open(self, msg):
+        try:
+            k = self.tti_clock.index(messages.stamp_ns(msg))
+        except ValueError:  # its own off-grid message
+            return
+        if not 5 <= k <= 30 or msg.frame_id:
+            return
+        now, later = self.tti_clock.stamp_ns(k), self.tti_clock.stamp_ns(k + 3)
+        nan3, ok3 = [math.nan, 0.0, 0.0], [0.0, 0.0, 0.0]
+        p = self.pubs
+        p['open'].publish(messages.header(later, frame_id='rogue'))
+        p['open'].publish(messages.header(now + 1, 'rogue'))                  # off the TTI grid
+        p['done'].publish(Header(stamp=messages.stamp(later), frame_id='uav'))
+        p['done'].publish(Header(stamp=messages.stamp(now), frame_id='intruder'))
+        p['uav_pose'].publish(messages.pose_stamped(now, nan3))        # malformed pose
+        p['uav_pose'].publish(messages.pose_stamped(later, ok3))       # wrong TTI
+        p['target_odom'].publish(messages.odometry(now, ok3, [math.inf, 0.0, 0.0]))
+        for velocity, k_max in (([math.nan, 0, 0], 1), ([math.inf, 0, 0], 1),
+                                ([1e6, 0, 0], 1), ([0, 0, 0], 0), ([0, 0, 0], 11),
+                                ([0, 0, 0], 2.5)):
+            p['bs_command'].publish(messages.twist_stamped(now, velocity, k_max))
+        p['bs_command'].publish(messages.twist_stamped(later, ok3, 1))
+        p['channel_command'].publish(messages.twist_stamped(now, ok3, -1.0))
+        p['channel_command'].publish(messages.twist_stamped(now, nan3, 0.0))
+        bad_ack = messages.ack_message(now, 0.0002, [True], 1)
+        bad_ack.status[0].values = bad_ack.status[0].values[:2]
+        p['channel_ack'].publish(bad_ack)
+        p['channel_ack'].publish(messages.ack_message(later, math.inf, [False], 1))
+        p['uav_subsamples'].publish(messages.pose_array(now, [ok3] * (self.L - 1)))
+        p['target_subsamples'].publish(messages.pose_array(now, [nan3] * self.L))
+        self.sent += 1
+
+
+def test_bad_input_is_rejected_counted_and_the_run_stays_exact(ros_domain_id):
+    scenario = load_scenario(None, OVERRIDES)
+    rogues = []
+
+    def add_rogue(nodes, context):
+        rogues.append(Rogue(context, nodes['uav'].tti_clock, scenario.timing.subsamples_per_tti))
+        return rogues
+
+    run = _run(ros_domain_id, before_spin=add_rogue)
+    assert set(run.exit_codes.values()) == {0}
+    assert rogues[0].sent > 0
+    assert first_difference(run.records, reference_records(
+        scenario, PController(scenario), EPISODES)) is None
+    rejected = {role: {k: a['rejected'] for k, a in node.accounting.items()}
+                for role, node in run.nodes.items()}
+    assert rejected['sim_clock']['done'] > 0
+    assert rejected['uav']['open'] > 0 and rejected['uav']['channel_command'] > 0
+    assert rejected['target']['open'] > 0
+    assert rejected['channel']['uav_pose'] > 0 and rejected['channel']['bs_command'] >= 7
+    assert rejected['bs_agent']['uav_pose'] > 0 and rejected['bs_agent']['target_odom'] > 0
+    assert rejected['bs_agent']['channel_ack'] > 0
+    assert rejected['metrics']['uav_subsamples'] > 0
+    assert rejected['metrics']['target_subsamples'] > 0
+    assert rejected['metrics']['channel_ack'] > 0
+    assert np.isfinite(run.summary['success_mean']).all()
+
+
+def test_mismatched_scenario_aborts_naming_the_node(ros_domain_id):
+    run = run_in_process({'scenario_overrides': OVERRIDES, 'start_timeout_s': 20.0},
+                         {'channel': {'scenario_overrides': OVERRIDES + ['seed=3']}},
+                         domain_id=ros_domain_id, timeout_s=60.0)
+    assert run.exit_codes['sim_clock'] == 1
+    assert all(code == 1 for code in run.exit_codes.values())
+    assert run.records == []

@@ -1,0 +1,141 @@
+"""bs_agent: the base station's decision maker (``policy``: p_controller, dqn, ...).
+
+For TTI k it takes the UAV pose (uav/pose) and the target pose with its velocity
+(target/odom) at the TTI start, builds the same ``Observation`` the core env builds
+(previous_* from what it sent in TTI k-1 and from that TTI's ACK/NACK), asks the policy and
+publishes the command (bs/command: velocity, K_max). It then waits for the ACK/NACK of TTI k
+(channel/ack), which the next observation needs.
+"""
+
+from __future__ import annotations
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import TwistStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+
+from uav_goal_comm.core.actions import ActionSpace
+from uav_goal_comm.core.env import Observation
+
+from . import messages
+from . import protocol
+from .common import EXIT_ABORTED
+from .common import Participant
+from .common import run_node
+from .common import StartupError
+from .policies import make_policy
+from .policies import POLICY_NAMES
+from .policies import PolicyError
+
+
+class BsAgentNode(Participant):
+    role = 'bs_agent'
+
+    def __init__(self, node_name: str | None = None, **kwargs):
+        super().__init__(node_name, **kwargs)
+        self.policy_name = self.param('policy', 'p_controller', 'one of ' + ', '.join(
+            f'{k}: {v}' for k, v in POLICY_NAMES.items()), read_only=True)
+        checkpoint = self.param('checkpoint', '', "DQN checkpoint file ('' = the shipped "
+                                'one)', read_only=True)
+        k_max = self.param('k_max', 0, "fixed K_max of p_controller / velocity_oracle (0 = "
+                           "the policy's default)", low=0, high=10 ** 6, read_only=True)
+        try:
+            self.policy = make_policy(self.policy_name, self.scenario, checkpoint, k_max)
+        except (PolicyError, ValueError) as exc:
+            raise StartupError(str(exc)) from None
+        self.get_logger().info(f'policy {getattr(self.policy, "name", self.policy_name)}')
+        space = ActionSpace(self.scenario.actions)
+        self.velocity_low_mps = np.array([v.min() for v in (space.vx_mps, space.vy_mps,
+                                                             space.vz_mps)])
+        self.velocity_high_mps = np.array([v.max() for v in (space.vx_mps, space.vy_mps,
+                                                              space.vz_mps)])
+        self.command_pub = self.publisher('bs_command', TwistStamped)
+        self.subscription('uav_pose', PoseStamped, self._on_uav_pose)
+        self.subscription('target_odom', Odometry, self._on_target_odom)
+        self.subscription('channel_ack', DiagnosticArray, self._on_ack)
+        self.inbox = protocol.Inbox(('uav_pose', 'target_odom', 'channel_ack'))
+        self._expect_poses(0)
+        self.sent: tuple[np.ndarray, int] | None = None  # (velocity (1, 3), K_max) of TTI k
+
+    def _expect_poses(self, k: int) -> None:
+        self.inbox.expect('uav_pose', k)
+        self.inbox.expect('target_odom', k)
+        self.inbox.expect('channel_ack', None)
+
+    def _take(self, key: str, header, parse) -> int | None:
+        try:
+            k = self.tti_clock.index(messages.stamp_ns(header))
+            value = parse()
+        except ValueError as exc:
+            self.reject(key, str(exc))
+            return None
+        problem = self.inbox.offer(key, k, value)
+        if problem:
+            self.reject(key, problem)
+            return None
+        self.accept(key)
+        return k
+
+    def _on_uav_pose(self, msg: PoseStamped) -> None:
+        k = self._take('uav_pose', msg.header,
+                       lambda: messages.position_of(msg.pose, 'uav/pose'))
+        if k is not None and self.inbox.ready('uav_pose', 'target_odom'):
+            self._act(k)
+
+    def _on_target_odom(self, msg: Odometry) -> None:
+        k = self._take('target_odom', msg.header, lambda: (
+            messages.position_of(msg.pose.pose, 'target/odom'), messages.odometry_velocity(msg)))
+        if k is not None and self.inbox.ready('uav_pose', 'target_odom'):
+            self._act(k)
+
+    def _on_ack(self, msg: DiagnosticArray) -> None:
+        k = self._take('channel_ack', msg.header,
+                       lambda: messages.parse_ack(msg, self.scenario.k_cap))
+        if k is None:
+            return
+        ack = self.inbox.values['channel_ack']
+        velocity, k_max = self.sent
+        if ack['k_max'] != k_max:
+            self.get_logger().error(f'channel/ack of TTI {k} reports K_max {ack["k_max"]}, '
+                                    f'this node sent {k_max}')
+        self.previous_velocity = velocity
+        self.previous_k_max = np.array([k_max], dtype=np.int64)
+        self.previous_decode = np.array([ack['decode_time_s']])
+        self._expect_poses(k + 1)
+        self.done(k)
+
+    def _act(self, k: int) -> None:
+        n = k % self.tti_clock.episode_ttis
+        if n == 0:  # what BatchEnv.reset() and evaluate_policy do at an episode start
+            self.previous_velocity = np.zeros((1, 3))
+            self.previous_k_max = np.zeros(1, dtype=np.int64)
+            self.previous_decode = np.full(1, np.inf)
+            if hasattr(self.policy, 'reset'):
+                self.policy.reset(1)
+        uav = self.inbox.values['uav_pose'][None, :]
+        target_position, target_velocity = self.inbox.values['target_odom']
+        target = target_position[None, :]
+        observation = Observation(target - uav, uav, target, n, self.previous_velocity,
+                                  self.previous_k_max, self.previous_decode,
+                                  target_velocity[None, :])
+        action = self.policy.act(observation)
+        velocity = np.asarray(action.velocity_mps, dtype=np.float64).reshape(1, 3)
+        try:
+            _, k_max = protocol.check_command(velocity[0], float(np.asarray(action.k_max)[0]),
+                                              self.velocity_low_mps, self.velocity_high_mps,
+                                              self.scenario.k_cap)
+        except ValueError as exc:
+            self.finish(EXIT_ABORTED, f'policy {self.policy_name} returned an invalid action '
+                        f'at TTI {k}: {exc}')
+            return
+        self.sent = (velocity.copy(), k_max)
+        self.inbox.expect('uav_pose', None)
+        self.inbox.expect('target_odom', None)
+        self.inbox.expect('channel_ack', k)
+        self.command_pub.publish(messages.twist_stamped(self.tti_clock.stamp_ns(k),
+                                                        velocity[0], k_max))
+
+
+def main(args=None) -> int:
+    return run_node(BsAgentNode, args)

@@ -1,0 +1,89 @@
+"""channel: the lossy downlink with proactive repetition and ACK/NACK (the core
+``DownlinkChannel`` with B = 1 and its own stream).
+
+For TTI k it takes the UAV position at the TTI start (uav/pose) and the BS's command
+(bs/command: velocity, K_max), decides every repetition's fate with the core channel, and
+publishes the command as the UAV receives it with its decode time (channel/command) and the
+per-repetition ACK/NACK (channel/ack) for the BS and the metrics.
+"""
+
+from __future__ import annotations
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import TwistStamped
+import numpy as np
+
+from uav_goal_comm.core.actions import ActionSpace
+from uav_goal_comm.core.channel import DownlinkChannel
+from uav_goal_comm.core.rng import stream
+
+from . import messages
+from . import protocol
+from .common import Participant
+from .common import run_node
+
+
+class ChannelNode(Participant):
+    role = 'channel'
+
+    def __init__(self, node_name: str | None = None, **kwargs):
+        super().__init__(node_name, **kwargs)
+        self.channel = DownlinkChannel(self.scenario, stream(self.scenario.seed, 'channel'))
+        space = ActionSpace(self.scenario.actions)
+        self.velocity_low_mps = np.array([v.min() for v in (space.vx_mps, space.vy_mps,
+                                                             space.vz_mps)])
+        self.velocity_high_mps = np.array([v.max() for v in (space.vx_mps, space.vy_mps,
+                                                              space.vz_mps)])
+        self.k_cap = self.scenario.k_cap
+        self.command_pub = self.publisher('channel_command', TwistStamped)
+        self.ack_pub = self.publisher('channel_ack', DiagnosticArray)
+        self.subscription('uav_pose', PoseStamped, self._on_pose)
+        self.subscription('bs_command', TwistStamped, self._on_command)
+        self.inbox = protocol.Inbox(('uav_pose', 'bs_command'))
+        self._expect(0)
+
+    def _expect(self, k: int) -> None:
+        self.inbox.expect('uav_pose', k)
+        self.inbox.expect('bs_command', k)
+
+    def _take(self, key: str, header, parse) -> None:
+        try:
+            k = self.tti_clock.index(messages.stamp_ns(header))
+            value = parse()
+        except ValueError as exc:
+            self.reject(key, str(exc))
+            return
+        problem = self.inbox.offer(key, k, value)
+        if problem:
+            self.reject(key, problem)
+            return
+        self.accept(key)
+        if self.inbox.ready():
+            self._transmit(k)
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        self._take('uav_pose', msg.header, lambda: messages.position_of(msg.pose, 'uav/pose'))
+
+    def _on_command(self, msg: TwistStamped) -> None:
+        self._take('bs_command', msg.header, lambda: protocol.check_command(
+            messages.twist_linear(msg), msg.twist.angular.x, self.velocity_low_mps,
+            self.velocity_high_mps, self.k_cap))
+
+    def _transmit(self, k: int) -> None:
+        position = self.inbox.values['uav_pose']
+        velocity, k_max = self.inbox.values['bs_command']
+        outcome = self.channel.transmit(position[None, :], np.array([k_max], dtype=np.int64))
+        repetition = outcome.repetition
+        decode_time_s = float(repetition.decode_time_s[0])
+        ns = self.tti_clock.stamp_ns(k)
+        self.command_pub.publish(messages.twist_stamped(ns, velocity, decode_time_s))
+        sent = repetition.sent[0]
+        self.ack_pub.publish(messages.ack_message(ns, decode_time_s,
+                                                  repetition.ack[0][sent].tolist(), k_max))
+        self._expect(k + 1)
+        self.done(k)
+
+
+def main(args=None) -> int:
+    return run_node(ChannelNode, args)

@@ -1,0 +1,186 @@
+"""metrics: distance per sub-sample, V(d), tracking success per d_th, per episode and running.
+
+For TTI k it takes the UAV and target sub-sample positions (uav/subsamples,
+target/subsamples) and the downlink outcome (channel/ack), computes the L distances and the
+reward R = V(d) at the TTI end exactly as the core env does, and publishes them
+(metrics/tti). At the end of every episode it publishes the episode's success probability
+for every d_th and the running mean (metrics/episode). With ``output_dir`` it writes every
+TTI to ``ttis.jsonl`` and, when the run finishes, ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray
+import numpy as np
+
+from uav_goal_comm.core.env import subsample_distances
+from uav_goal_comm.core.evaluation import EvaluationResult
+from uav_goal_comm.core.reward import distance_value
+from uav_goal_comm.core.reward import success_probability
+from uav_goal_comm.experiments.evaluate_cli import DEFAULT_THRESHOLDS_M
+
+from . import messages
+from . import protocol
+from .common import Participant
+from .common import run_node
+from .common import StartupError
+
+
+class MetricsNode(Participant):
+    role = 'metrics'
+
+    def __init__(self, node_name: str | None = None, **kwargs):
+        super().__init__(node_name, **kwargs)
+        thresholds = self.param('thresholds_m', [float(t) for t in DEFAULT_THRESHOLDS_M],
+                                'distance thresholds d_th for the success probability, m',
+                                read_only=True)
+        output_dir = self.param('output_dir', '', "write ttis.jsonl and summary.json here "
+                                "('' = no files)", read_only=True)
+        self.run_label = self.param('run_label', '', 'label stored in summary.json (e.g. the '
+                                    'policy name)', read_only=True)
+        self.thresholds_m = tuple(float(t) for t in thresholds)
+        if not self.thresholds_m or not all(np.isfinite(t) and t > 0 for t in self.thresholds_m):
+            raise StartupError(f'thresholds_m must be positive and finite, got {thresholds}')
+        self.d_th = self.scenario.task.distance_threshold_m
+        self.L = self.scenario.timing.subsamples_per_tti
+        self.N = self.scenario.timing.episode_ttis
+        self.output_dir = Path(output_dir) if output_dir else None
+        self._ttis_file = None
+        if self.output_dir is not None:
+            try:
+                self.output_dir.mkdir(parents=True, exist_ok=True)
+                self._ttis_file = open(self.output_dir / 'ttis.jsonl', 'w', encoding='utf-8')
+            except OSError as exc:
+                raise StartupError(f'cannot write to output_dir {output_dir!r}: {exc}') from None
+        self.tti_pub = self.publisher('metrics_tti', DiagnosticArray, messages.OBSERVER_QOS)
+        self.episode_pub = self.publisher('metrics_episode', DiagnosticArray,
+                                          messages.OBSERVER_QOS)
+        self.subscription('uav_subsamples', PoseArray, self._on_uav)
+        self.subscription('target_subsamples', PoseArray, self._on_target)
+        self.subscription('channel_ack', DiagnosticArray, self._on_ack)
+        self.inbox = protocol.Inbox(('uav_subsamples', 'target_subsamples', 'channel_ack'))
+        self._expect(0)
+        #: every TTI's record (what ttis.jsonl holds), for tests and the summary
+        self.records: list[dict] = []
+        self.episode_success: list[np.ndarray] = []  # (M,) per finished episode
+        self._episode_distances = np.empty((self.N, self.L))
+        self._reward_sum = 0.0
+        self._episode_rewards: list[float] = []
+        self._transmissions = 0
+        self._decoded = 0
+        self.summary: dict | None = None
+
+    def _expect(self, k: int) -> None:
+        for slot in self.inbox.slots:
+            self.inbox.expect(slot, k)
+
+    def _take(self, key: str, header, parse) -> None:
+        try:
+            k = self.tti_clock.index(messages.stamp_ns(header))
+            value = parse()
+        except ValueError as exc:
+            self.reject(key, str(exc))
+            return
+        problem = self.inbox.offer(key, k, value)
+        if problem:
+            self.reject(key, problem)
+            return
+        self.accept(key)
+        if self.inbox.ready():
+            self._close(k)
+
+    def _on_uav(self, msg: PoseArray) -> None:
+        self._take('uav_subsamples', msg.header, lambda: messages.pose_array_positions(
+            msg, self.L, 'uav/subsamples'))
+
+    def _on_target(self, msg: PoseArray) -> None:
+        self._take('target_subsamples', msg.header, lambda: messages.pose_array_positions(
+            msg, self.L, 'target/subsamples'))
+
+    def _on_ack(self, msg: DiagnosticArray) -> None:
+        self._take('channel_ack', msg.header,
+                   lambda: messages.parse_ack(msg, self.scenario.k_cap))
+
+    def _close(self, k: int) -> None:
+        episode, n = self.tti_clock.split(k)
+        uav = self.inbox.values['uav_subsamples']
+        target = self.inbox.values['target_subsamples']
+        ack = self.inbox.values['channel_ack']
+        distances = subsample_distances(uav[None], target[None])[0]
+        reward = float(distance_value(distances[-1:], self.d_th)[0])
+        self._episode_distances[n] = distances
+        self._reward_sum += reward
+        self._transmissions += ack['transmissions']
+        self._decoded += int(ack['decoded'])
+        record = {
+            'episode': episode, 'tti': n, 'uav_m': uav.tolist(), 'target_m': target.tolist(),
+            'distance_m': distances.tolist(), 'reward': reward, 'decoded': ack['decoded'],
+            'decode_time_s': ack['decode_time_s'] if ack['decoded'] else None,
+            'transmissions': ack['transmissions'], 'k_max': ack['k_max'], 'ack': ack['ack'],
+        }
+        self.records.append(record)
+        if self._ttis_file is not None:
+            self._ttis_file.write(json.dumps(record) + '\n')
+        ns = self.tti_clock.stamp_ns(k)
+        self.tti_pub.publish(messages.diagnostic_array(ns, 'tti', f'episode {episode} TTI {n}', {
+            'episode': episode, 'tti': n, 'distance_m': protocol.float_text(distances[-1]),
+            'reward': protocol.float_text(reward), 'decoded': ack['decoded'],
+            'transmissions': ack['transmissions'],
+            'tracked': bool(distances[-1] <= self.d_th)}))
+        if n == self.N - 1:
+            self._close_episode(episode, ns)
+        self._expect(k + 1)
+        self.done(k)
+
+    def _close_episode(self, episode: int, ns: int) -> None:
+        success = success_probability(self._episode_distances[None], self.thresholds_m)[0]
+        self.episode_success.append(success)
+        self._episode_rewards.append(self._reward_sum / self.N)
+        self._reward_sum = 0.0
+        running = np.mean(self.episode_success, axis=0)
+        values = {f'success_d{t:g}m': protocol.float_text(s)
+                  for t, s in zip(self.thresholds_m, success)}
+        values |= {f'running_success_d{t:g}m': protocol.float_text(s)
+                   for t, s in zip(self.thresholds_m, running)}
+        values['mean_reward'] = protocol.float_text(self._episode_rewards[-1])
+        self.episode_pub.publish(messages.diagnostic_array(
+            ns, 'episode', f'episode {episode} finished', {'episode': episode} | values))
+        if self._ttis_file is not None:
+            self._ttis_file.flush()
+
+    def result(self) -> EvaluationResult:
+        episodes = len(self.episode_success)
+        ttis = max(len(self.records), 1)
+        return EvaluationResult(
+            policy=self.run_label or 'ros', thresholds_m=self.thresholds_m, episodes=episodes,
+            seed=self.scenario.seed,
+            success=np.array(self.episode_success).reshape(episodes, len(self.thresholds_m)),
+            mean_reward=float(np.mean(self._episode_rewards)) if episodes else float('nan'),
+            transmissions_per_tti=self._transmissions / ttis, decode_rate=self._decoded / ttis)
+
+    def finish(self, exit_code: int, reason: str = '') -> None:
+        if self.finished.done():
+            return
+        if self.episode_success:
+            self.summary = self.result().as_dict() | {
+                'ttis': len(self.records), 'complete': exit_code == 0,
+                'rejected_messages': self.rejected_total(), 'accounting': self.accounting,
+                'scenario': self.scenario.to_dict(), 'scenario_fingerprint': self.fingerprint}
+            lines = [f'{t:.2f} m: {m:.4f} +- {ci:.4f}' for t, m, ci in zip(
+                self.thresholds_m, self.summary['success_mean'], self.summary['success_ci95'])]
+            self.get_logger().info(f'tracking success over {len(self.episode_success)} '
+                                   'episodes: ' + '; '.join(lines))
+        if self._ttis_file is not None:
+            self._ttis_file.close()
+            if self.summary is not None:
+                path = self.output_dir / 'summary.json'
+                path.write_text(json.dumps(self.summary, indent=2) + '\n', encoding='utf-8')
+        super().finish(exit_code, reason)
+
+
+def main(args=None) -> int:
+    return run_node(MetricsNode, args)

@@ -1,0 +1,173 @@
+"""sim_clock: the only publisher of /clock and the lock-step coordinator of the run.
+
+It waits until the five participants have announced (sim/ready) that all their endpoints
+have matched and that they built the same scenario, then opens TTI 0. It opens TTI k + 1
+(and advances /clock to t_{k+1}) only when every participant has reported sim/done for
+TTI k. A participant that vanishes from the graph, or a run that makes no progress for
+``stall_timeout_s``, aborts the run with a message naming the participants concerned.
+"""
+
+from __future__ import annotations
+
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.duration import Duration
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Header
+
+from . import messages
+from . import protocol
+from .common import EXIT_ABORTED
+from .common import run_node
+from .common import SimNode
+from .common import steady_clock
+from .common import WATCHDOG_PERIOD_S
+
+#: how often the graph is searched for vanished participants, s (wall)
+PRESENCE_CHECK_PERIOD_S = 0.5
+
+
+class SimClockNode(SimNode):
+    role = protocol.CLOCK
+
+    def __init__(self, node_name: str | None = None, **kwargs):
+        super().__init__(node_name, **kwargs)
+        self.episodes = self.param('episodes', 1, 'episodes to run, each of '
+                                   'timing.episode_ttis TTIs', low=1, high=10 ** 9)
+        self.stall_timeout_s = self.param('stall_timeout_s', 10.0, 'abort when no TTI closes '
+                                          'for this long (wall time), s', low=0.1, high=3600.0)
+        self.total_ttis = self.episodes * self.scenario.timing.episode_ttis
+        self.clock_pub = self.create_publisher(Clock, protocol.TOPICS['clock'].name,
+                                               messages.CLOCK_QOS)
+        self.open_pub = self.publisher('open', Header)
+        self.status_pub = self.publisher('status', DiagnosticArray)
+        self.subscription('ready', Header, self._on_ready, messages.OBSERVER_QOS)
+        self.subscription('done', Header, self._on_done)
+        self.ready: dict[str, protocol.ReadyInfo] = {}
+        self.started = False
+        self.k = -1
+        self.done_roles: set[str] = set()
+        self.started_wall_s: float | None = None
+        self.finished_wall_s: float | None = None
+        self._created_s = self._progress_s = self._presence_s = time.monotonic()
+        self._done_topic = self.resolve_topic_name(protocol.TOPICS['done'].name)
+        self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog, clock=steady_clock())
+
+    # start ----------------------------------------------------------------------------
+
+    def _on_ready(self, msg: Header) -> None:
+        if self.started:
+            return  # repeats until the participant sees the start: not an error
+        try:
+            info = protocol.parse_ready(msg.frame_id)
+        except ValueError as exc:
+            self.reject('ready', str(exc))
+            return
+        self.accept('ready')
+        if info.fingerprint != self.fingerprint:
+            self.abort(f'{info.role} ({info.namespace}/{info.node_name}) built a different '
+                       f'scenario (fingerprint {info.fingerprint}, mine {self.fingerprint}): '
+                       'give every node the same scenario_file and scenario_overrides')
+            return
+        self.ready[info.role] = info
+
+    def _start(self) -> None:
+        self.started = True
+        self.started_wall_s = time.monotonic()
+        self.get_logger().info(f'all participants matched; running {self.episodes} episodes '
+                               f'x {self.scenario.timing.episode_ttis} TTIs')
+        self.status_pub.publish(self._status('running', {'ttis': self.total_ttis}))
+        self._open(0)
+
+    # lock-step ------------------------------------------------------------------------
+
+    def _open(self, k: int) -> None:
+        self.k = k
+        self.done_roles = set()
+        self._progress_s = time.monotonic()
+        ns = self.tti_clock.stamp_ns(k)
+        self.clock_pub.publish(Clock(clock=messages.stamp(ns)))
+        self.open_pub.publish(messages.header(ns, frame_id=''))
+
+    def _on_done(self, msg: Header) -> None:
+        try:
+            k = self.tti_clock.index(messages.stamp_ns(msg))
+        except ValueError as exc:
+            self.reject('done', str(exc))
+            return
+        role = msg.frame_id
+        if role not in protocol.PARTICIPANTS:
+            self.reject('done', f'unknown participant {role!r}')
+            return
+        if k != self.k or self.finished.done():
+            self.reject('done', f'{role} reported TTI {k}, the open TTI is {self.k}')
+            return
+        if role in self.done_roles:
+            self.reject('done', f'duplicate done from {role} for TTI {k}')
+            return
+        self.accept('done')
+        self.done_roles.add(role)
+        if len(self.done_roles) == len(protocol.PARTICIPANTS):
+            if k + 1 < self.total_ttis:
+                self._open(k + 1)
+            else:
+                self._end()
+
+    def _end(self) -> None:
+        self.finished_wall_s = time.monotonic()
+        ns = self.tti_clock.stamp_ns(self.total_ttis)
+        self.clock_pub.publish(Clock(clock=messages.stamp(ns)))
+        self.status_pub.publish(self._status('finished', {'ttis': self.total_ttis}))
+        # the participants stop on this message: make sure it reached them before we go
+        self.status_pub.wait_for_all_acked(Duration(seconds=2.0))
+        self.finish(0, f'finished {self.total_ttis} TTIs in '
+                    f'{self.finished_wall_s - self.started_wall_s:.3f} s wall time')
+
+    def abort(self, reason: str) -> None:
+        if self.finished.done():
+            return
+        self.status_pub.publish(self._status(f'aborted: {reason}', {},
+                                             DiagnosticStatus.ERROR))
+        self.status_pub.wait_for_all_acked(Duration(seconds=1.0))
+        self.finish(EXIT_ABORTED, f'aborted: {reason}')
+
+    def _status(self, message: str, values: dict, level=DiagnosticStatus.OK) -> DiagnosticArray:
+        return messages.diagnostic_array(self.tti_clock.stamp_ns(max(self.k, 0)), 'sim_clock',
+                                         message, values, level)
+
+    # watchdog -------------------------------------------------------------------------
+
+    def _on_watchdog(self) -> None:
+        if self.finished.done():
+            return
+        now = time.monotonic()
+        if not self.started:
+            missing = [r for r in protocol.PARTICIPANTS if r not in self.ready]
+            unmatched = self.unmatched()
+            if not missing and not unmatched:
+                self._start()
+            elif now - self._created_s > self.start_timeout_s:
+                self.abort(f'not started after start_timeout_s = {self.start_timeout_s} s: '
+                           f'not ready: {missing or "none"}; clock endpoints unmatched: '
+                           f'{unmatched or "none"}')
+            return
+        if now - self._progress_s > self.stall_timeout_s:
+            waiting = [r for r in protocol.PARTICIPANTS if r not in self.done_roles]
+            self.abort(f'TTI {self.k} did not close within stall_timeout_s = '
+                       f'{self.stall_timeout_s} s; no sim/done from {waiting}')
+            return
+        if now - self._presence_s > PRESENCE_CHECK_PERIOD_S:
+            self._presence_s = now
+            present = {(i.node_namespace, i.node_name)
+                       for i in self.get_publishers_info_by_topic(self._done_topic)}
+            gone = [f'{info.role} ({info.namespace.rstrip("/")}/{info.node_name})'
+                    for info in self.ready.values()
+                    if (info.namespace, info.node_name) not in present]
+            if gone:
+                self.abort(f'participant(s) disappeared during TTI {self.k}: {gone}')
+
+
+def main(args=None) -> int:
+    return run_node(SimClockNode, args)
