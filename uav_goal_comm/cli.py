@@ -20,6 +20,14 @@ SUBCOMMANDS = {
                  'evaluate a policy: tracking success per d_th with 95% CIs'),
     'bench-env': ('uav_goal_comm.experiments.bench_env',
                   'benchmark the batch env (env-TTIs/s), print and write JSON'),
+    'train': ('uav_goal_comm.experiments.train_cli',
+              'train a DeepP (DQN) agent on the batch env; save checkpoint + CSV log'),
+    'reproduce': ('uav_goal_comm.experiments.reproduce',
+                  "reproduce the paper's Fig. 2: train/evaluate DeepP vs the P-controller"),
+    'sensitivity': ('uav_goal_comm.experiments.sensitivity',
+                    'how the d_th = 2 m ratios move when one scenario assumption moves'),
+    'bench-train': ('uav_goal_comm.experiments.bench_train',
+                    'benchmark DQN training (env steps/s, updates/s) and reproduce wall time'),
 }
 
 

@@ -15,12 +15,15 @@ from uav_goal_comm.core.policies import PController
 from uav_goal_comm.core.policies import RandomPolicy
 from uav_goal_comm.core.policies import VelocityOracle
 from uav_goal_comm.core.rng import stream
+from uav_goal_comm.experiments.deepp_common import dqn_policy
 
 #: policy name -> factory(scenario, args); other modules (e.g. the DQN) may add entries
 POLICIES = {
     'p_controller': lambda s, a: PController(s, kp=a.kp, k_max=a.k_max),
     'velocity_oracle': lambda s, a: VelocityOracle(s, k_max=a.k_max),
     'random': lambda s, a: RandomPolicy(s, stream(s.seed, 'policy')),
+    # DeepP from a checkpoint (default: the shipped one); imported lazily (torch)
+    'dqn': lambda s, a: dqn_policy(s, a.checkpoint),
 }
 
 DEFAULT_THRESHOLDS_M = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
@@ -33,6 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         'velocity_oracle: default the largest allowed)')
     parser.add_argument('--kp', type=float, default=None,
                         help='p_controller gain (default: p_controller.kp of the scenario)')
+    parser.add_argument('--checkpoint', type=Path, default=None,
+                        help='dqn: checkpoint file (default: the shipped '
+                        'uav_goal_comm/data/deepp_default.pt)')
     parser.add_argument('--episodes', type=int, default=1000)
     parser.add_argument('--d-th', type=float, nargs='+', default=list(DEFAULT_THRESHOLDS_M),
                         metavar='M', help='distance thresholds d_th in metres')

@@ -1,0 +1,1 @@
+"""torch DQN ("DeepP"): network, replay buffer, trainer, checkpoint I/O, policy."""

@@ -1,0 +1,56 @@
+"""The DeepP sub-commands end to end, in-process, on tiny budgets."""
+
+import json
+
+from uav_goal_comm.cli import main
+
+TINY = ['--dqn', 'total_updates=40', '--dqn', 'learning_starts=64', '--dqn', 'num_envs=16',
+        '--dqn', 'hidden_sizes=[16, 16]', '--dqn', 'batch_size=16']
+
+
+def test_train_then_evaluate_the_checkpoint(tmp_path, capsys):
+    ckpt = tmp_path / 'agent.pt'
+    assert main(['train', '--variant', 'kmax1', '--out', str(ckpt), '--eval-episodes', '10',
+                 '--no-progress', '--dqn', 'eval_interval=20', '--dqn', 'eval_episodes=4']
+                + TINY) == 0
+    out = capsys.readouterr().out
+    assert 'updates/s' in out and 'P-ctrl K=1' in out
+    assert ckpt.is_file() and (tmp_path / 'agent.csv').is_file()
+    assert main(['evaluate', '--policy', 'dqn', '--checkpoint', str(ckpt), '--episodes', '10',
+                 '--d-th', '2']) == 0
+    out = capsys.readouterr().out
+    assert 'policy deepp_kmax1: 10 episodes' in out
+    assert 'transmissions per TTI 1.000' in out  # a K_max = 1 agent never repeats
+
+
+def test_train_refuses_training_on_the_evaluation_seed(tmp_path, capsys):
+    assert main(['train', '--seed', '0', '--out', str(tmp_path / 'a.pt')] + TINY) == 2
+    assert 'evaluation seed' in capsys.readouterr().err
+
+
+def test_evaluate_names_a_corrupt_checkpoint(tmp_path, capsys):
+    bad = tmp_path / 'bad.pt'
+    bad.write_bytes(b'not a checkpoint')
+    assert main(['evaluate', '--policy', 'dqn', '--checkpoint', str(bad), '--episodes',
+                 '2']) == 2
+    err = capsys.readouterr().err
+    assert 'bad.pt' in err and 'not a readable' in err
+
+
+def test_reproduce_quick_writes_table_and_figure_then_reuses_checkpoints(tmp_path, capsys):
+    args = ['reproduce', '--profile', 'quick', '--episodes', '8', '--d-th', '1', '2',
+            '--out-dir', str(tmp_path), '--no-progress'] + TINY
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert '(paper 1.54x)' in out and '(paper 2.06x)' in out
+    table = json.loads((tmp_path / 'table.json').read_text())
+    assert set(table['curves']) == {'p_controller_kmax1', 'p_controller_kmax_limit',
+                                    'deepp_kmax1', 'deepp_learned', 'velocity_oracle'}
+    assert table['thresholds_m'] == [1.0, 2.0] and table['episodes'] == 8
+    assert table['train_seed'] != table['evaluation_seed']
+    assert (tmp_path / 'fig2.png').stat().st_size > 1000
+    rows = (tmp_path / 'table.csv').read_text().splitlines()
+    assert rows[0].startswith('curve,d_th_m,success_mean,success_ci95') and len(rows) == 11
+    assert main(args) == 0
+    assert capsys.readouterr().out.count('reusing') == 2
+    assert json.loads((tmp_path / 'table.json').read_text())['curves'] == table['curves']

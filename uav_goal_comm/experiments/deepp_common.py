@@ -1,0 +1,67 @@
+"""Shared helpers of the DeepP sub-commands (train, reproduce, sensitivity, bench-train)."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+
+from uav_goal_comm.rl.config import parse_overrides
+from uav_goal_comm.rl.config import preset
+from uav_goal_comm.rl.config import PRESETS
+
+#: DeepP variants: the paper's learned K_max (810 actions) and K_max fixed at 1 (81 actions)
+VARIANTS = ('learned', 'kmax1')
+#: Training seed used when none is given; evaluation uses the scenario's seed (0 by
+#: default), so by default an agent is never scored on the episodes it trained on.
+DEFAULT_TRAIN_SEED = 1
+
+
+def variant_scenario(scenario, variant: str):
+    """The scenario whose action set defines ``variant``."""
+    if variant == 'learned':
+        return scenario
+    if variant == 'kmax1':
+        return scenario.with_overrides({'actions.k_max': [1]})
+    raise ValueError(f'unknown DeepP variant {variant!r}; known: {", ".join(VARIANTS)}')
+
+
+def add_dqn_arguments(parser: argparse.ArgumentParser, default_preset: str = 'tuned') -> None:
+    parser.add_argument('--preset', choices=sorted(PRESETS), default=default_preset,
+                        help=f'DQN hyperparameter preset (default {default_preset}); see '
+                        'uav_goal_comm/rl/config.py')
+    parser.add_argument('--dqn', dest='dqn_overrides', metavar='KEY=VALUE', action='append',
+                        default=[], help='override one DQN hyperparameter, e.g. --dqn '
+                        'double_dqn=true --dqn total_updates=5000 (repeatable)')
+
+
+def dqn_config_from_args(args: argparse.Namespace):
+    return preset(args.preset, parse_overrides(args.dqn_overrides))
+
+
+def command_line() -> str:
+    return 'uav-goal-comm ' + ' '.join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def ratio(a: float, b: float) -> float:
+    return float(a / b) if b > 0 else float('nan')
+
+
+def dqn_policy(scenario, checkpoint=None):
+    """DeepP from ``checkpoint`` (default: the shipped one) acting in ``scenario``.
+
+    A K_max = 1 agent (its action set a subset of the scenario's) is accepted: it acts with
+    its own restricted set, which the scenario's env allows.
+    """
+    from uav_goal_comm.rl.checkpoint import action_set_of
+    from uav_goal_comm.rl.checkpoint import load_checkpoint
+    from uav_goal_comm.rl.policy import DEFAULT_CHECKPOINT
+    from uav_goal_comm.rl.policy import DQNPolicy
+    path = DEFAULT_CHECKPOINT if checkpoint is None else checkpoint
+    _, payload = load_checkpoint(path)
+    stored, wanted = payload['action_set'], action_set_of(scenario)
+    if stored != wanted and all(stored[k] == wanted[k] for k in ('vx_mps', 'vy_mps', 'vz_mps')) \
+            and set(stored['k_max']) <= set(wanted['k_max']):
+        scenario = scenario.with_overrides({'actions.k_max': stored['k_max']})
+    name = 'deepp_kmax1' if stored['k_max'] == [1] else 'deepp'
+    return DQNPolicy.from_checkpoint(path, scenario=scenario, name=name)

@@ -1,0 +1,281 @@
+"""``uav-goal-comm reproduce``: the paper's Fig. 2 -- success probability vs d_th.
+
+Curves: P-controller with K_max = 1 and with K_max = the repetition limit, DeepP with
+K_max = 1 (81 actions) and with learned K_max (810 actions), and the velocity oracle (a
+privileged bound, for context). DeepP agents are trained here (or reused from the cache
+when a checkpoint of the same scenario, config, seed and d_th exists).
+
+``--agents per_threshold`` (full profile): one agent per d_th and variant, as the paper's
+reward V(d) -- shaped by d_th -- implies; each is evaluated at its own d_th.
+``--agents shared`` (quick profile): one agent per variant trained at the scenario's d_th and
+evaluated at every d_th.
+
+Writes ``table.csv``, ``table.json`` (means and 95% CI half-widths) and ``fig2.png`` into
+``--out-dir`` and prints the ratios at d_th = 2 m next to the paper's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+import time
+
+import numpy as np
+
+from uav_goal_comm.cli import add_scenario_arguments
+from uav_goal_comm.cli import scenario_from_args
+from uav_goal_comm.core.evaluation import evaluate_policy
+from uav_goal_comm.core.policies import PController
+from uav_goal_comm.core.policies import VelocityOracle
+from uav_goal_comm.experiments.deepp_common import add_dqn_arguments
+from uav_goal_comm.experiments.deepp_common import command_line
+from uav_goal_comm.experiments.deepp_common import DEFAULT_TRAIN_SEED
+from uav_goal_comm.experiments.deepp_common import dqn_config_from_args
+from uav_goal_comm.experiments.deepp_common import ratio
+from uav_goal_comm.experiments.deepp_common import variant_scenario
+from uav_goal_comm.experiments.deepp_common import VARIANTS
+from uav_goal_comm.rl.checkpoint import CheckpointError
+from uav_goal_comm.rl.checkpoint import load_checkpoint
+from uav_goal_comm.rl.policy import DQNPolicy
+from uav_goal_comm.rl.trainer import train
+
+THRESHOLDS_M = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
+#: The paper's claims at d_th = 2 m (Section IV): DeepP / P-controller with K_max = 1.
+PAPER_RATIOS_AT_2M = {'deepp_kmax1': 1.54, 'deepp_learned': 2.06}
+#: profile -> (episodes, agents mode, DQN overrides applied over the preset)
+PROFILES = {
+    'full': {'episodes': 1000, 'agents': 'per_threshold', 'dqn': {}},
+    'quick': {'episodes': 200, 'agents': 'shared',
+              'dqn': {'total_updates': 1500, 'learning_starts': 1000, 'eval_interval': 0}},
+}
+CURVES = ('p_controller_kmax1', 'p_controller_kmax_limit', 'deepp_kmax1', 'deepp_learned',
+          'velocity_oracle')
+LABELS = {'p_controller_kmax1': 'P-controller, K_max = 1',
+          'p_controller_kmax_limit': 'P-controller, K_max = {k}',
+          'deepp_kmax1': 'DeepP, K_max = 1', 'deepp_learned': 'DeepP, learned K_max',
+          'velocity_oracle': 'velocity oracle (privileged bound)'}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--profile', choices=sorted(PROFILES), default='full',
+                        help='full: 1000 episodes, one agent per d_th; quick: 200 episodes, '
+                        'one small-budget agent per variant (demos, CI smoke tests)')
+    parser.add_argument('--episodes', type=int, default=None,
+                        help="evaluation episodes per curve (default: the profile's)")
+    parser.add_argument('--agents', choices=('per_threshold', 'shared'), default=None,
+                        help="one agent per d_th, or one per variant (default: the profile's)")
+    parser.add_argument('--d-th', type=float, nargs='+', default=list(THRESHOLDS_M),
+                        metavar='M')
+    parser.add_argument('--train-seed', type=int, default=DEFAULT_TRAIN_SEED,
+                        help='seed of every training run; must differ from the evaluation '
+                        "seed (--seed, default the scenario's)")
+    parser.add_argument('--out-dir', type=Path, default=None,
+                        help='default results/reproduce/<profile>')
+    parser.add_argument('--retrain', action='store_true', help='ignore cached checkpoints')
+    parser.add_argument('--no-plot', action='store_true')
+    parser.add_argument('--no-progress', action='store_true')
+    add_dqn_arguments(parser)
+    add_scenario_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    start = time.perf_counter()
+    scenario = scenario_from_args(args)
+    profile = PROFILES[args.profile]
+    episodes = args.episodes or profile['episodes']
+    agents = args.agents or profile['agents']
+    config = dqn_config_from_args(args)
+    if profile['dqn']:
+        config = config.with_overrides({k: v for k, v in profile['dqn'].items()
+                                        if not any(o.startswith(k + '=')
+                                                   for o in args.dqn_overrides)})
+    if args.train_seed == scenario.seed:
+        raise ValueError(f'--train-seed {args.train_seed} equals the evaluation seed '
+                         f'{scenario.seed}: the agents would be scored on their training '
+                         'episodes')
+    thresholds = tuple(float(t) for t in args.d_th)
+    if any(not np.isfinite(t) or t <= 0 for t in thresholds):
+        raise ValueError(f'--d-th values must be positive and finite, got {args.d_th}')
+    out_dir = args.out_dir or Path('results/reproduce') / args.profile
+    ckpt_dir = out_dir / 'checkpoints'
+    print(f'reproduce ({args.profile}): {episodes} episodes per curve, evaluation seed '
+          f'{scenario.seed}, training seed {args.train_seed}, environment '
+          f'{scenario.channel.environment}, preset {args.preset}, features {config.features},'
+          f' {config.total_updates} updates per agent, agents {agents}')
+
+    k_limit = scenario.k_cap
+    rows, train_wall = compute_curves(scenario, config, thresholds, agents, args.train_seed,
+                                      episodes, ckpt_dir, args.retrain, not args.no_progress)
+
+    table = _table(rows, thresholds, scenario, config, args, episodes, agents, k_limit)
+    table['train_wall_s'] = train_wall
+    table['wall_s'] = round(time.perf_counter() - start, 2)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _write_csv(out_dir / 'table.csv', rows, thresholds)
+    (out_dir / 'table.json').write_text(json.dumps(table, indent=2) + '\n')
+    _print(rows, thresholds, table, k_limit)
+    if not args.no_plot:
+        _plot(out_dir / 'fig2.png', rows, thresholds, k_limit, scenario, episodes)
+        print(f'wrote {out_dir / "fig2.png"}')
+    print(f'wrote {out_dir / "table.csv"}, {out_dir / "table.json"} '
+          f'({table["wall_s"]:.0f} s)')
+    return 0
+
+
+def compute_curves(scenario, config, thresholds, agents: str, train_seed: int, episodes: int,
+                   ckpt_dir: Path, retrain: bool = False, progress: bool = False
+                   ) -> tuple[dict, dict]:
+    """Every curve of Fig. 2 -> ({curve: {success_mean, success_ci95, ...}}, train wall s).
+
+    DeepP agents are trained (``train_seed``) or reused from ``ckpt_dir``; every curve is
+    evaluated on the same ``episodes`` episodes of ``scenario.seed`` (paired comparison: the
+    K_max = 1 agent acts in the full scenario's env, whose channel draws K_cap repetitions
+    per TTI whatever K_max is asked, so it sees the very draws the other curves see).
+    """
+    k_limit = scenario.k_cap
+    rows = {}
+    train_wall = {}
+    baselines = {
+        'p_controller_kmax1': PController(scenario, k_max=1),
+        'p_controller_kmax_limit': PController(scenario, k_max=k_limit),
+        'velocity_oracle': VelocityOracle(scenario),
+    }
+    for name, policy in baselines.items():
+        rows[name] = _curve(evaluate_policy(policy, scenario, episodes, thresholds))
+
+    train_thresholds = thresholds if agents == 'per_threshold' else (
+        float(scenario.task.distance_threshold_m),)
+    for variant in VARIANTS:
+        vscenario = variant_scenario(scenario, variant)
+        policies = {}
+        for d_th in train_thresholds:
+            path = ckpt_dir / f'deepp_{variant}_dth{d_th:g}.pt'
+            policy = _cached(path, vscenario, config, train_seed, d_th) \
+                if not retrain else None
+            if policy is None:
+                result = train(vscenario, config, train_seed, distance_threshold_m=d_th,
+                               log_csv=path.with_suffix('.csv'),
+                               progress=progress)
+                result.save(path, command=command_line())
+                train_wall[f'{variant}@{d_th:g}'] = round(result.wall_s, 2)
+                print(f'  trained {path.name}: {result.wall_s:.1f} s')
+                policy = result.policy()
+            else:
+                print(f'  reusing {path}')
+            policies[d_th] = policy
+        name = f'deepp_{variant}'
+        if agents == 'shared':
+            rows[name] = _curve(evaluate_policy(policies[train_thresholds[0]], scenario,
+                                                episodes, thresholds))
+        else:
+            per = [evaluate_policy(policies[t], scenario, episodes, [t]) for t in thresholds]
+            rows[name] = {
+                'success_mean': [float(r.success_mean[0]) for r in per],
+                'success_ci95': [float(r.success_ci95[0]) for r in per],
+                'transmissions_per_tti': [r.transmissions_per_tti for r in per],
+                'decode_rate': [r.decode_rate for r in per]}
+
+    return rows, train_wall
+
+
+def _curve(result) -> dict:
+    n = len(result.thresholds_m)
+    return {'success_mean': result.success_mean.tolist(),
+            'success_ci95': result.success_ci95.tolist(),
+            'transmissions_per_tti': [result.transmissions_per_tti] * n,
+            'decode_rate': [result.decode_rate] * n}
+
+
+def _cached(path: Path, scenario, config, seed: int, d_th: float):
+    """The checkpoint at ``path`` if it was trained exactly like this, else None."""
+    if not path.is_file():
+        return None
+    try:
+        _, payload = load_checkpoint(path, scenario=scenario, features=config.features)
+    except CheckpointError as exc:
+        print(f'  not reusing {path}: {exc}')
+        return None
+    training = payload['training']
+    if (payload['dqn_config'] != config.to_dict() or payload['scenario'] != scenario.to_dict()
+            or training.get('seed') != seed
+            or training.get('distance_threshold_m') != d_th):
+        print(f'  not reusing {path}: trained with another config, scenario, seed or d_th')
+        return None
+    return DQNPolicy.from_checkpoint(path, scenario=scenario)
+
+
+def _table(rows, thresholds, scenario, config, args, episodes, agents, k_limit) -> dict:
+    at2 = {}
+    if 2.0 in thresholds:
+        i = thresholds.index(2.0)
+        base = rows['p_controller_kmax1']['success_mean'][i]
+        at2 = {name: ratio(rows[name]['success_mean'][i], base) for name in rows}
+    return {
+        'figure': 'Fig. 2: probability of successful tracking vs d_th',
+        'thresholds_m': list(thresholds), 'episodes': episodes,
+        'evaluation_seed': scenario.seed, 'train_seed': args.train_seed,
+        'profile': args.profile, 'agents': agents, 'dqn_preset': args.preset,
+        'dqn_config': config.to_dict(), 'k_max_limit': k_limit,
+        'curves': rows, 'ratios_at_2m_vs_p_controller_kmax1': at2,
+        'paper_ratios_at_2m': PAPER_RATIOS_AT_2M,
+        'scenario': scenario.to_dict(), 'command': command_line(),
+    }
+
+
+def _write_csv(path: Path, rows, thresholds) -> None:
+    with path.open('w', newline='') as f:
+        w = csv.writer(f)
+        w.writerow(['curve', 'd_th_m', 'success_mean', 'success_ci95', 'transmissions_per_tti',
+                    'decode_rate'])
+        for name in CURVES:
+            r = rows[name]
+            for i, t in enumerate(thresholds):
+                w.writerow([name, t, f'{r["success_mean"][i]:.5f}', f'{r["success_ci95"][i]:.5f}',
+                            f'{r["transmissions_per_tti"][i]:.4f}',
+                            f'{r["decode_rate"][i]:.4f}'])
+
+
+def _print(rows, thresholds, table, k_limit) -> None:
+    print(f'{"curve":<26}' + ''.join(f'{t:>16.1f}' for t in thresholds) + '   tx/TTI')
+    for name in CURVES:
+        r = rows[name]
+        cells = ''.join(f'{m:>9.3f}+-{c:.3f}' for m, c in zip(r['success_mean'],
+                                                              r['success_ci95']))
+        label = name.replace('kmax_limit', f'kmax{k_limit}')
+        print(f'{label:<26}{cells}   {np.mean(r["transmissions_per_tti"]):.3f}')
+    at2 = table['ratios_at_2m_vs_p_controller_kmax1']
+    if at2:
+        print('ratio to the P-controller with K_max = 1 at d_th = 2 m (ours vs paper):')
+        print(f'  DeepP K_max = 1:       {at2["deepp_kmax1"]:.2f}x   (paper 1.54x)')
+        print(f'  DeepP learned K_max:   {at2["deepp_learned"]:.2f}x   (paper 2.06x)')
+        print(f'  P-controller K_max={k_limit}: {at2["p_controller_kmax_limit"]:.2f}x')
+
+
+def _plot(path: Path, rows, thresholds, k_limit, scenario, episodes) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    styles = {'p_controller_kmax1': ('tab:blue', 'o', '--'),
+              'p_controller_kmax_limit': ('tab:blue', 's', '-'),
+              'deepp_kmax1': ('tab:red', '^', '--'), 'deepp_learned': ('tab:red', 'D', '-'),
+              'velocity_oracle': ('0.5', None, ':')}
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    for name in CURVES:
+        color, marker, line = styles[name]
+        r = rows[name]
+        ax.errorbar(thresholds, r['success_mean'], yerr=r['success_ci95'], color=color,
+                    marker=marker, linestyle=line, capsize=3,
+                    label=LABELS[name].format(k=k_limit))
+    ax.set_xlabel('threshold distance $d^{th}$ [m]')
+    ax.set_ylabel('probability of successful tracking')
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.set_title(f'{scenario.channel.environment}, {episodes} episodes per point, 95% CI',
+                 fontsize=9)
+    ax.legend(fontsize=8, loc='lower right')
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
