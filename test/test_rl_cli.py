@@ -54,3 +54,22 @@ def test_reproduce_quick_writes_table_and_figure_then_reuses_checkpoints(tmp_pat
     assert main(args) == 0
     assert capsys.readouterr().out.count('reusing') == 2
     assert json.loads((tmp_path / 'table.json').read_text())['curves'] == table['curves']
+
+
+def test_sensitivity_sweeps_one_key_and_writes_json(tmp_path, capsys):
+    assert main(['sensitivity', '--values', 'urban', 'suburban', '--episodes', '6',
+                 '--out-dir', str(tmp_path)] + TINY) == 0
+    out = capsys.readouterr().out
+    assert 'channel.environment=urban' in out and 'channel.environment=suburban' in out
+    data = json.loads((tmp_path / 'sensitivity.json').read_text())
+    assert [r['value'] for r in data['rows']] == ['urban', 'suburban']
+    assert all(r['ratio_deepp_learned'] > 0 for r in data['rows'])
+
+
+def test_bench_train_throughput_writes_json(tmp_path, capsys):
+    out = tmp_path / 'bench.json'
+    assert main(['bench-train', '--skip', 'convergence', 'reproduce-quick', 'reproduce-full',
+                 '--throughput-updates', '30', '--out', str(out)] + TINY) == 0
+    rows = json.loads(out.read_text())['throughput']
+    assert [r['variant'] for r in rows] == ['learned', 'kmax1']
+    assert all(r['updates'] == 30 and r['env_steps_per_s'] > 0 for r in rows)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 
@@ -40,6 +41,10 @@ def dqn_config_from_args(args: argparse.Namespace):
 
 
 def command_line() -> str:
+    """The command that is running, for the records stored next to results."""
+    program = os.path.basename(sys.argv[0]) if sys.argv else ''
+    if program not in ('uav-goal-comm', 'cli.py'):
+        return f'(in-process call from {program or "python"})'
     return 'uav-goal-comm ' + ' '.join(shlex.quote(a) for a in sys.argv[1:])
 
 

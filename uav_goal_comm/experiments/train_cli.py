@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import numpy as np
@@ -54,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     out = args.out or Path('results/train') / (f'deepp_{args.variant}_dth{d_th:g}_seed'
                                                f'{train_seed}.pt')
     log = args.log or out.with_suffix('.csv')
-    print(f'training DeepP ({args.variant}, {scenario.actions.k_max[-1]} K_max values, '
+    print(f'training DeepP ({args.variant}, K_max in {list(scenario.actions.k_max)}, '
           f'preset {args.preset}, features {config.features}) at d_th = {d_th:g} m, seed '
           f'{train_seed}: {config.total_updates} updates, B = {config.num_envs}')
     result = train(scenario, config, train_seed, distance_threshold_m=d_th, log_csv=log,
@@ -63,7 +64,10 @@ def run(args: argparse.Namespace) -> int:
     print(f'{result.updates} updates, {result.env_steps} env steps in {result.wall_s:.1f} s '
           f'({result.env_steps / result.wall_s:,.0f} env steps/s, '
           f'{result.updates / result.wall_s:,.0f} updates/s)')
-    print(f'wrote {out} and {log}')
+    record = {'checkpoint': out.name, 'command': command_line(), 'variant': args.variant,
+              'dqn_preset': args.preset, 'training': result.training_record(command_line()),
+              'dqn_config': config.to_dict(), 'features': result.feature_spec,
+              'network': result.network.config(), 'evaluation': None}
     if args.eval_episodes:
         thresholds = sorted({0.5, 1.0, 1.5, 2.0, 2.5, 3.0, float(d_th)})
         # in the full scenario's env (same channel draws for both, see reproduce.py)
@@ -76,4 +80,8 @@ def run(args: argparse.Namespace) -> int:
             print(f'{t:9.2f}  {deepp.success_mean[i]:7.4f}+-{deepp.success_ci95[i]:.4f}  '
                   f'{baseline.success_mean[i]:7.4f}+-{baseline.success_ci95[i]:.4f}')
         print(f'DeepP transmissions per TTI {deepp.transmissions_per_tti:.3f}')
+        record['evaluation'] = {'seed': scenario.seed, 'deepp': deepp.as_dict(),
+                                'p_controller_kmax1': baseline.as_dict()}
+    out.with_suffix('.json').write_text(json.dumps(record, indent=2) + '\n')
+    print(f'wrote {out}, {out.with_suffix(".json")} and {log}')
     return 0
