@@ -103,7 +103,7 @@ def test_fingerprint_changes_with_the_scenario_and_ready_round_trips():
     assert protocol.scenario_fingerprint(base) == protocol.scenario_fingerprint(load_scenario())
     assert protocol.scenario_fingerprint(base) != protocol.scenario_fingerprint(
         base.with_overrides({'seed': 1}))
-    info = protocol.ReadyInfo('uav', 'uav', '/ns', 'abc')
+    info = protocol.ReadyInfo('uav', 'uav', '/ns', 'abc', 'sim/open: 0/1 publishers')
     assert protocol.parse_ready(protocol.ready_text(info)) == info
     with pytest.raises(ValueError):
         protocol.parse_ready('intruder|x|/|abc')

@@ -145,3 +145,19 @@ def test_mismatched_scenario_aborts_naming_the_node(ros_domain_id):
     assert run.exit_codes['sim_clock'] == 1
     assert all(code == 1 for code in run.exit_codes.values())
     assert run.records == []
+
+
+def test_a_vanished_participant_is_reported_by_name(ros_domain_id):
+    def kill_uav(nodes, executor):
+        if 'uav' in nodes and nodes['sim_clock'].k >= 5:
+            uav = nodes.pop('uav')
+            executor.remove_node(uav)
+            uav.destroy_node()
+
+    run = run_in_process({'scenario_overrides': OVERRIDES},
+                         {'sim_clock': {'episodes': 1000, 'stall_timeout_s': 30.0}},
+                         domain_id=ros_domain_id, timeout_s=60.0, on_spin=kill_uav)
+    clock = run.nodes['sim_clock']
+    assert clock.exit_code == 1
+    assert 'disappeared' in clock.reason and 'uav' in clock.reason
+    assert set(run.exit_codes.values()) == {1}  # everyone stops on the clock's 'aborted'

@@ -37,6 +37,19 @@ EXIT_ABORTED = 1
 WATCHDOG_PERIOD_S = 0.05
 
 
+#: executors a node process can spin with (measured in experiments/bench_ros.py)
+EXECUTORS = ('events', 'single_threaded')
+
+
+def make_executor(name: str, context=None):
+    if name == 'single_threaded':
+        return SingleThreadedExecutor(context=context)
+    if name == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    raise ValueError(f'unknown executor {name!r}; choose one of {list(EXECUTORS)}')
+
+
 class StartupError(Exception):
     """The node cannot start; the message says what to fix."""
 
@@ -55,6 +68,7 @@ class SimNode(Node):
         super().__init__(node_name or self.role, **kwargs)
         self.finished = Future()
         self.exit_code: int | None = None
+        self.reason = ''
         self.accounting: dict[str, dict[str, int]] = {}
         self._publishers_by_key = {}
         self._subscriptions_by_key = {}
@@ -64,6 +78,13 @@ class SimNode(Node):
         overrides = self.param('scenario_overrides', Parameter.Type.STRING_ARRAY,
                                "scenario overrides 'section.key=value', applied last",
                                read_only=True) or []
+        self.executor_name = self.param('executor', 'events', "executor of this node's "
+                                        "process: 'events' (rclpy.experimental."
+                                        "EventsExecutor) or 'single_threaded'",
+                                        read_only=True)
+        if self.executor_name not in EXECUTORS:
+            raise StartupError(f'parameter executor: {self.executor_name!r} is not one of '
+                               f'{list(EXECUTORS)}')
         self.start_timeout_s = self.param('start_timeout_s', 60.0, 'wall time to wait for the '
                                           'other nodes to match before giving up, s',
                                           low=0.1, high=3600.0)
@@ -153,6 +174,7 @@ class SimNode(Node):
         if self.finished.done():
             return
         self.exit_code = exit_code
+        self.reason = reason
         if reason:
             log = self.get_logger().info if exit_code == 0 else self.get_logger().error
             log(reason)
@@ -174,8 +196,8 @@ class Participant(SimNode):
         self.ready_pub = self.publisher('ready', Header, messages.OBSERVER_QOS)
         self.done_pub = self.publisher('done', Header)
         self.subscription('status', DiagnosticArray, self._on_status)
-        self._ready_text = protocol.ready_text(protocol.ReadyInfo(
-            self.role, self.get_name(), self.get_namespace(), self.fingerprint))
+        self._ready_info = protocol.ReadyInfo(self.role, self.get_name(), self.get_namespace(),
+                                              self.fingerprint)
         self._created_s = time.monotonic()
         self._watchdog = self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog,
                                            clock=steady_clock())
@@ -190,9 +212,10 @@ class Participant(SimNode):
         clock_publishers = self._subscriptions_by_key['status'].get_publisher_count()
         if not self.started:
             missing = self.unmatched()
-            if not missing:
-                self.ready_pub.publish(Header(frame_id=self._ready_text))
-            elif time.monotonic() - self._created_s > self.start_timeout_s:
+            # announced also while waiting, so the clock can say what everyone waits for
+            self.ready_pub.publish(Header(frame_id=protocol.ready_text(
+                self._ready_info._replace(waiting=', '.join(missing)))))
+            if missing and time.monotonic() - self._created_s > self.start_timeout_s:
                 self.finish(EXIT_ABORTED, f'gave up after start_timeout_s = '
                             f'{self.start_timeout_s} s; unmatched: {"; ".join(missing)}')
             return
@@ -219,7 +242,7 @@ class Participant(SimNode):
         """Hook: the clock announced the start of the run."""
 
 
-def run_node(node_class, args=None, executor_class=SingleThreadedExecutor) -> int:
+def run_node(node_class, args=None) -> int:
     """``main`` of every node: start, spin until the run ends, return the exit code."""
     try:
         rclpy.init(args=args)
@@ -233,9 +256,12 @@ def run_node(node_class, args=None, executor_class=SingleThreadedExecutor) -> in
         except StartupError as exc:
             print(f'{node_class.role}: cannot start: {exc}', file=sys.stderr)
             return EXIT_STARTUP
-        executor = executor_class()
+        executor = make_executor(node.executor_name)
         executor.add_node(node)
-        executor.spin_until_future_complete(node.finished)
+        # spin_once in a loop: EventsExecutor.spin_until_future_complete (rclpy 7.1.6)
+        # busy-waits without running timers, and a loop also notices an external shutdown
+        while not node.finished.done() and rclpy.ok():
+            executor.spin_once(timeout_sec=WATCHDOG_PERIOD_S)
         return node.exit_code if node.exit_code is not None else EXIT_ABORTED
     except (KeyboardInterrupt, ExternalShutdownException):
         return 130

@@ -10,11 +10,11 @@ import time
 from typing import NamedTuple
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
 from .bs_agent import BsAgentNode
 from .channel import ChannelNode
+from .common import make_executor
 from .metrics import MetricsNode
 from .sim_clock import SimClockNode
 from .target import TargetNode
@@ -22,15 +22,6 @@ from .uav import UavNode
 
 NODE_CLASSES = {cls.role: cls for cls in (SimClockNode, BsAgentNode, ChannelNode, UavNode,
                                            TargetNode, MetricsNode)}
-
-
-def make_executor(name: str, context):
-    if name == 'single_threaded':
-        return SingleThreadedExecutor(context=context)
-    if name == 'events':
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor(context=context)
-    raise ValueError(f"unknown executor {name!r}; choose 'single_threaded' or 'events'")
 
 
 class InProcessRun(NamedTuple):
@@ -43,12 +34,14 @@ class InProcessRun(NamedTuple):
 
 def run_in_process(common: dict, per_role: dict | None = None, domain_id: int = 0,
                    executor: str = 'single_threaded', timeout_s: float = 120.0,
-                   start_order=None, before_spin=None) -> InProcessRun:
+                   start_order=None, before_spin=None, on_spin=None) -> InProcessRun:
     """Run the graph until every node has finished (or ``timeout_s`` wall seconds).
 
     ``common``: parameter values for every node; ``per_role``: role -> extra values.
     ``before_spin(nodes, context)`` may add helper nodes (e.g. a rogue publisher) and returns
-    a list of them to spin with the graph.
+    a list of them to spin with the graph; ``on_spin(nodes, executor)`` runs between spins
+    (it may remove a node from ``nodes`` after removing it from the executor and destroying
+    it, to emulate a crash).
     """
     per_role = per_role or {}
     context = rclpy.Context()
@@ -71,6 +64,8 @@ def run_in_process(common: dict, per_role: dict | None = None, domain_id: int = 
                 raise TimeoutError(f'in-process run not finished after {timeout_s} s: '
                                    f'still running: {running}')
             ex.spin_once(timeout_sec=0.1)
+            if on_spin is not None:
+                on_spin(nodes, ex)
         clock = nodes['sim_clock']
         wall = ((clock.finished_wall_s or time.monotonic()) - clock.started_wall_s
                 if clock.started_wall_s else float('nan'))

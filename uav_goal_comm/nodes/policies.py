@@ -30,9 +30,13 @@ def make_policy(name: str, scenario, checkpoint: str = '', k_max: int = 0):
 
 def _load_dqn(scenario, checkpoint: str):
     try:
+        import torch
+
         from uav_goal_comm.rl.policy import DQNPolicy
     except ImportError as exc:
         raise PolicyError(f'policy dqn needs uav_goal_comm.rl (torch): {exc}') from None
+    # one small forward pass per TTI: a thread pool costs ~20x more than it saves (measured)
+    torch.set_num_threads(1)
     try:
         return DQNPolicy.from_checkpoint(checkpoint or None, scenario=scenario)
     except FileNotFoundError as exc:

@@ -198,10 +198,13 @@ def scenario_fingerprint(scenario) -> str:
 
 
 class ReadyInfo(NamedTuple):
+    """What a participant announces on sim/ready until the run starts."""
+
     role: str
     node_name: str
     namespace: str
     fingerprint: str
+    waiting: str = ''  #: its endpoints still unmatched ('' = ready)
 
 
 def ready_text(info: ReadyInfo) -> str:
@@ -210,6 +213,6 @@ def ready_text(info: ReadyInfo) -> str:
 
 def parse_ready(text: str) -> ReadyInfo:
     parts = text.split('|')
-    if len(parts) != 4 or parts[0] not in PARTICIPANTS:
+    if len(parts) != len(ReadyInfo._fields) or parts[0] not in PARTICIPANTS:
         raise ValueError(f'malformed ready message {text!r}')
     return ReadyInfo(*parts)

@@ -144,13 +144,15 @@ class SimClockNode(SimNode):
             return
         now = time.monotonic()
         if not self.started:
-            missing = [r for r in protocol.PARTICIPANTS if r not in self.ready]
+            unheard = [r for r in protocol.PARTICIPANTS if r not in self.ready]
+            waiting = {r: i.waiting for r, i in self.ready.items() if i.waiting}
             unmatched = self.unmatched()
-            if not missing and not unmatched:
+            if not unheard and not waiting and not unmatched:
                 self._start()
             elif now - self._created_s > self.start_timeout_s:
                 self.abort(f'not started after start_timeout_s = {self.start_timeout_s} s: '
-                           f'not ready: {missing or "none"}; clock endpoints unmatched: '
+                           f'never heard from {unheard or "none"}; participants waiting for '
+                           f'matches: {waiting or "none"}; clock endpoints unmatched: '
                            f'{unmatched or "none"}')
             return
         if now - self._progress_s > self.stall_timeout_s:

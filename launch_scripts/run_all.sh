@@ -1,0 +1,182 @@
+#!/usr/bin/env bash
+# Run the whole ROS 2 simulation: every node (sim_clock, bs_agent, channel, uav, target,
+# metrics) as its own process with the params file, wait for the metrics summary, print it.
+# Every process started here is stopped on exit, error or Ctrl-C; the exit code is non-zero
+# if any node failed.
+#
+# usage: launch_scripts/run_all.sh [options] [name:=value ...]
+#   --policy NAME       p_controller (default) | dqn | velocity_oracle   (or policy:=NAME)
+#   --checkpoint FILE   DQN checkpoint (default: the shipped one)       (or checkpoint:=FILE)
+#   --episodes N        episodes to run (default: the params file's)    (or episodes:=N)
+#   --seed S            master seed (a scenario override)               (or seed:=S)
+#   --set KEY=VALUE     scenario override, repeatable (e.g. --set timing.episode_ttis=20)
+#   --namespace NS      run every node under /NS (and its clock on /NS/clock)
+#   --domain-id ID      ROS_DOMAIN_ID for this run (default: $ROS_DOMAIN_ID or 0)
+#   --params FILE       ROS params file (default: config/ros_params.yaml)
+#   --output-dir DIR    where metrics writes ttis.jsonl / summary.json and the node logs go
+#                       (default: results/ros/<policy>_seed<S>_<time>)
+#   --executor NAME     events (default) | single_threaded
+#   --timeout S         give up after S wall seconds (default 0 = no limit)
+set -euo pipefail
+
+here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
+root=$(cd "$here/.." && pwd)
+venv=${UAV_GOAL_COMM_VENV:-$root/.venv}
+python=$venv/bin/python
+nodes=(sim_clock channel uav target metrics bs_agent)
+
+policy=p_controller checkpoint='' episodes='' seed='' namespace='' executor=''
+domain_id=${ROS_DOMAIN_ID:-0} timeout_s=0 output_dir=''
+params=$root/config/ros_params.yaml
+[[ -f $params ]] || params=$root/share/uav_goal_comm/config/ros_params.yaml
+overrides=()
+
+die() { echo "run_all: $*" >&2; exit 2; }
+need() { [[ $# -ge 2 && -n $2 ]] || die "option $1 needs a value"; }
+while [[ $# -gt 0 ]]; do
+  case $1 in
+    --policy) need "$@"; policy=$2; shift 2 ;;
+    --checkpoint) need "$@"; checkpoint=$2; shift 2 ;;
+    --episodes) need "$@"; episodes=$2; shift 2 ;;
+    --seed) need "$@"; seed=$2; shift 2 ;;
+    --set) need "$@"; overrides+=("$2"); shift 2 ;;
+    --namespace) need "$@"; namespace=${2#/}; shift 2 ;;
+    --domain-id) need "$@"; domain_id=$2; shift 2 ;;
+    --params) need "$@"; params=$2; shift 2 ;;
+    --output-dir) need "$@"; output_dir=$2; shift 2 ;;
+    --executor) need "$@"; executor=$2; shift 2 ;;
+    --timeout) need "$@"; timeout_s=$2; shift 2 ;;
+    policy:=*) policy=${1#*:=}; shift ;;
+    checkpoint:=*) checkpoint=${1#*:=}; shift ;;
+    episodes:=*) episodes=${1#*:=}; shift ;;
+    seed:=*) seed=${1#*:=}; shift ;;
+    -h|--help) sed -n '2,21p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    *) die "unknown argument '$1' (see --help)" ;;
+  esac
+done
+
+[[ $episodes == '' || $episodes =~ ^[1-9][0-9]*$ ]] || die "--episodes must be a positive integer, got '$episodes'"
+[[ $seed == '' || $seed =~ ^[0-9]+$ ]] || die "--seed must be a non-negative integer, got '$seed'"
+[[ $domain_id =~ ^[0-9]+$ ]] && (( domain_id <= 232 )) || die "--domain-id must be 0..232, got '$domain_id'"
+[[ $timeout_s =~ ^[0-9]+$ ]] || die "--timeout must be whole seconds, got '$timeout_s'"
+[[ -f $params ]] || die "params file not found: $params"
+[[ -x $python ]] || die "no venv at $venv: run launch_scripts/setup.sh first"
+
+# where the node executables are: colcon/ament (lib/uav_goal_comm) or the venv (bin)
+bin_dir=${UAV_GOAL_COMM_BIN:-}
+if [[ -z $bin_dir ]]; then
+  if [[ -x $root/lib/uav_goal_comm/sim_clock ]]; then bin_dir=$root/lib/uav_goal_comm
+  else bin_dir=$venv/bin; fi
+fi
+for node in "${nodes[@]}"; do
+  [[ -x $bin_dir/$node ]] || die "node executable $bin_dir/$node missing: run launch_scripts/setup.sh"
+done
+
+[[ -n $seed ]] && overrides+=("seed=$seed")
+if [[ -z $output_dir ]]; then
+  output_dir=results/ros/${policy}_seed${seed:-default}_$(date -u +%Y%m%dT%H%M%SZ)_$$
+fi
+mkdir -p "$output_dir"
+output_dir=$(cd "$output_dir" && pwd)
+rm -f "$output_dir/summary.json" "$output_dir/pids" "$output_dir/ttis.jsonl"
+
+export ROS_DOMAIN_ID=$domain_id
+export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+unset ROS_LOCALHOST_ONLY
+
+# This run's options as a second params file: it overrides the first, also where the first
+# has node-specific sections (a plain `-p` would lose against those).
+run_params=$output_dir/run_params.yaml
+q() { [[ $1 != *"'"* ]] || die "quotes are not allowed in '$1'"; printf "'%s'" "$1"; }
+{
+  if [[ ${#overrides[@]} -gt 0 || -n $executor ]]; then
+    echo '/**:'
+    echo '  ros__parameters:'
+  fi
+  if [[ ${#overrides[@]} -gt 0 ]]; then
+    list=''
+    for o in "${overrides[@]}"; do
+      [[ $o == *=* ]] || die "bad --set '$o' (want section.key=value)"
+      list+="${list:+, }$(q "$o")"
+    done
+    echo "    scenario_overrides: [$list]"
+  fi
+  [[ -n $executor ]] && echo "    executor: $(q "$executor")"
+  echo '/**/sim_clock:'
+  echo '  ros__parameters:'
+  echo "    use_sim_time: false"
+  [[ -n $episodes ]] && echo "    episodes: $episodes"
+  echo '/**/bs_agent:'
+  echo '  ros__parameters:'
+  echo "    policy: $(q "$policy")"
+  [[ -n $checkpoint ]] && echo "    checkpoint: $(q "$checkpoint")"
+  echo '/**/metrics:'
+  echo '  ros__parameters:'
+  echo "    output_dir: $(q "$output_dir")"
+  echo "    run_label: $(q "$policy")"
+} >"$run_params"
+
+ros_args=(--ros-args --params-file "$params" --params-file "$run_params")
+if [[ -n $namespace ]]; then
+  ros_args+=(-r "__ns:=/$namespace" -r "/clock:=/$namespace/clock")
+fi
+
+declare -A pid_of=()
+cleanup() {
+  trap - EXIT INT TERM
+  local alive=()
+  for node in "${!pid_of[@]}"; do
+    kill -0 "${pid_of[$node]}" 2>/dev/null && alive+=("${pid_of[$node]}")
+  done
+  if [[ ${#alive[@]} -gt 0 ]]; then
+    kill -INT "${alive[@]}" 2>/dev/null || true
+    for _ in $(seq 50); do  # up to 5 s for a clean rclpy shutdown, then force
+      local any=0
+      for pid in "${alive[@]}"; do kill -0 "$pid" 2>/dev/null && any=1; done
+      [[ $any == 0 ]] && break
+      sleep 0.1
+    done
+    kill -KILL "${alive[@]}" 2>/dev/null || true
+  fi
+  wait 2>/dev/null || true
+}
+on_signal() { echo "run_all: interrupted, stopping the nodes" >&2; cleanup; exit 130; }
+trap cleanup EXIT
+trap on_signal INT TERM
+
+echo "run_all: policy $policy, domain $ROS_DOMAIN_ID${namespace:+, namespace /$namespace}," \
+     "output $output_dir"
+for node in "${nodes[@]}"; do
+  "$bin_dir/$node" "${ros_args[@]}" >"$output_dir/$node.log" 2>&1 &
+  pid_of[$node]=$!
+  echo "$node ${pid_of[$node]}" >>"$output_dir/pids"
+done
+
+# Wait for every node; the first one that fails stops the run.
+start=$SECONDS
+declare -A rc_of=()
+while [[ ${#rc_of[@]} -lt ${#nodes[@]} ]]; do
+  for node in "${nodes[@]}"; do
+    [[ -n ${rc_of[$node]:-} ]] && continue
+    kill -0 "${pid_of[$node]}" 2>/dev/null && continue
+    rc=0; wait "${pid_of[$node]}" || rc=$?
+    rc_of[$node]=$rc
+    if [[ $rc != 0 ]]; then
+      echo "run_all: $node exited with code $rc; last lines of $output_dir/$node.log:" >&2
+      tail -n 15 "$output_dir/$node.log" >&2
+      cleanup
+      exit 1
+    fi
+  done
+  if (( timeout_s > 0 && SECONDS - start > timeout_s )); then
+    echo "run_all: timeout after $timeout_s s; stopping the nodes" >&2
+    cleanup
+    exit 1
+  fi
+  sleep 0.1
+done
+
+[[ -f $output_dir/summary.json ]] || { echo "run_all: metrics wrote no summary" >&2; exit 1; }
+grep -h 'finished .* TTIs in' "$output_dir/sim_clock.log" | sed 's/^.*\]: /sim_clock: /' || true
+"$python" -m uav_goal_comm.nodes.summary "$output_dir/summary.json"
+echo "run_all: per-TTI records in $output_dir/ttis.jsonl"
