@@ -20,9 +20,10 @@
 set -euo pipefail
 
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
-root=$(cd "$here/.." && pwd)
+root=$(cd "$here/.." && pwd)  # a checkout, or <prefix>/share/uav_goal_comm when installed
 venv=${UAV_GOAL_COMM_VENV:-$root/.venv}
 python=$venv/bin/python
+[[ -x $python ]] || python=$(command -v python3 || true)
 nodes=(sim_clock channel uav target metrics bs_agent)
 
 policy=p_controller checkpoint='' episodes='' seed='' namespace='' executor=''
@@ -60,12 +61,13 @@ done
 [[ $domain_id =~ ^[0-9]+$ ]] && (( domain_id <= 232 )) || die "--domain-id must be 0..232, got '$domain_id'"
 [[ $timeout_s =~ ^[0-9]+$ ]] || die "--timeout must be whole seconds, got '$timeout_s'"
 [[ -f $params ]] || die "params file not found: $params"
-[[ -x $python ]] || die "no venv at $venv: run launch_scripts/setup.sh first"
+[[ -n $python && -x $python ]] || die "no Python: run launch_scripts/setup.sh first"
 
 # where the node executables are: colcon/ament (lib/uav_goal_comm) or the venv (bin)
 bin_dir=${UAV_GOAL_COMM_BIN:-}
 if [[ -z $bin_dir ]]; then
-  if [[ -x $root/lib/uav_goal_comm/sim_clock ]]; then bin_dir=$root/lib/uav_goal_comm
+  if [[ -x $root/../../lib/uav_goal_comm/sim_clock ]]; then  # colcon / ament install
+    bin_dir=$(cd "$root/../../lib/uav_goal_comm" && pwd)
   else bin_dir=$venv/bin; fi
 fi
 for node in "${nodes[@]}"; do
@@ -145,7 +147,7 @@ trap cleanup EXIT
 trap on_signal INT TERM
 
 echo "run_all: policy $policy, domain $ROS_DOMAIN_ID${namespace:+, namespace /$namespace}," \
-     "output $output_dir"
+     "nodes from $bin_dir, output $output_dir"
 for node in "${nodes[@]}"; do
   "$bin_dir/$node" "${ros_args[@]}" >"$output_dir/$node.log" 2>&1 &
   pid_of[$node]=$!
