@@ -1,0 +1,442 @@
+"""fuzzer: a hostile extra node that floods every input topic of a running simulation with
+seeded, randomized bad messages. Not part of the simulation: the clock does not wait for it.
+
+While the run is in progress (from the clock's 'running' status to 'finished'), on every TTI
+k that the clock opens it publishes ``messages_per_tti`` messages drawn from a generator
+seeded with (``seed``, k), each on a random input topic and of a random kind:
+
+- ``malformed``: the current TTI's stamp with content every receiver must refuse (NaN or
+  infinite numbers, wrong pose counts, K_max 0 / above the cap / fractional, a velocity
+  outside the action set, a negative or late decode time, channel/ack values that are
+  missing, unparsable or inconsistent, unknown roles on sim/done, unknown or empty
+  sim/status, unparsable sim/ready);
+- ``stamp``: otherwise plausible content stamped off the TTI grid, for an already closed TTI,
+  past the end of the run, with a negative time or a non-normalized (sec, nanosec);
+- ``replay``: an exact copy of a legitimate message seen earlier in the run (a closed TTI,
+  or a 'running' status) -- and, with probability ``duplicate_probability`` per legitimate
+  message, an immediate duplicate of it (same TTI);
+- ``type_confusion``: a message of another type on the topic's name (DDS does not match
+  it: the fuzzer counts how many readers matched it, expected 0).
+
+/clock also gets random times (``clock`` kind): every timer of the graph runs on the steady
+clock and every stamp comes from the TTI index, so sim time is never trusted.
+
+What it never sends: a well-formed message for the current TTI from an impostor (e.g. a
+finite pose stamped t_k, a valid 'finished' status, a sim/done of a real role for the open
+TTI). rclpy 7.1.6 exposes no publisher identity per message, so such a message cannot be
+told from a legitimate one (SROS2 / DDS security is the answer; see the README).
+
+It counts what it published per topic and kind; with ``output_file`` it writes those counts
+as JSON when the run ends, and it stops fuzzing ``margin_ttis`` TTIs before the end so that
+what it sent has been consumed before the receivers stop.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections import defaultdict
+import json
+import math
+from pathlib import Path
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import KeyValue
+from geometry_msgs.msg import PoseArray
+from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import TwistStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+import rclpy
+from rclpy.serialization import deserialize_message
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Header
+from std_msgs.msg import String
+
+from uav_goal_comm.core.actions import ActionSpace
+
+from . import messages
+from . import protocol
+from .common import run_node
+from .common import SimNode
+from .common import StartupError
+from .common import steady_clock
+from .common import WATCHDOG_PERIOD_S
+
+#: input topics of the graph (subscribed by a node) and their message types
+INPUT_TOPICS = {
+    'open': Header, 'ready': Header, 'done': Header, 'status': DiagnosticArray,
+    'uav_pose': PoseStamped, 'target_odom': Odometry, 'bs_command': TwistStamped,
+    'channel_command': TwistStamped, 'channel_ack': DiagnosticArray,
+    'uav_subsamples': PoseArray, 'target_subsamples': PoseArray,
+}
+#: topics whose legitimate messages the fuzzer records for replays
+REPLAYED = tuple(k for k in INPUT_TOPICS if k != 'ready')
+KINDS = ('malformed', 'stamp', 'replay', 'duplicate', 'type_confusion', 'clock')
+#: legitimate messages kept per topic for replays (the most recent ones)
+REPLAY_MEMORY = 64
+
+
+class FuzzerNode(SimNode):
+    role = 'fuzzer'
+
+    def __init__(self, node_name: str | None = None, **kwargs):
+        super().__init__(node_name, **kwargs)
+        self.seed = self.param('seed', 0, 'seed of the fuzz generator', low=0,
+                               high=2 ** 31 - 1, read_only=True)
+        self.per_tti = self.param('messages_per_tti', 4, 'fuzz messages per opened TTI',
+                                  low=0, high=1000, read_only=True)
+        self.duplicate_probability = self.param(
+            'duplicate_probability', 0.2, 'chance that a legitimate message is duplicated '
+            'at once', low=0.0, high=1.0, read_only=True)
+        self.margin_ttis = self.param('margin_ttis', 3, 'stop fuzzing this many TTIs before '
+                                      'the end of the run', low=0, high=10 ** 6, read_only=True)
+        kinds = self.param('kinds', list(KINDS), f'kinds of fuzz to send, of {list(KINDS)}',
+                           read_only=True)
+        if not kinds or set(kinds) - set(KINDS):
+            raise StartupError(f'parameter kinds: {kinds} must be a non-empty subset of '
+                               f'{list(KINDS)}')
+        self.kinds = tuple(k for k in KINDS if k in kinds)
+        output_file = self.param('output_file', '', "write the counts here as JSON when the "
+                                 "run ends ('' = no file)", read_only=True)
+        self.output_file = Path(output_file) if output_file else None
+        self.L = self.scenario.timing.subsamples_per_tti
+        self.k_cap = self.scenario.k_cap
+        self.tti_s = self.scenario.timing.tti_s
+        space = ActionSpace(self.scenario.actions)
+        self.velocity_high_mps = max(float(np.max(np.abs(v))) for v in (
+            space.vx_mps, space.vy_mps, space.vz_mps))
+        episodes = self.param('episodes', 0, "the run's episodes (0 = unknown: fuzz to the "
+                              'end, without a margin)', low=0, high=10 ** 9, read_only=True)
+        self.total_ttis = episodes * self.scenario.timing.episode_ttis or None
+        self.sent: dict[str, Counter] = defaultdict(Counter)  # topic key -> kind -> count
+        self.type_confusion_matched = 0
+        self.legit: dict[str, list[tuple[int, bytes]]] = defaultdict(list)
+        self._own = Counter()  # serialized messages this node published and will hear back
+        self.running = False
+        self.open_k = -1
+        self.fuzzed_ttis = 0
+        self._observed = 0
+        self.unmatched_skipped = 0
+        self.pubs = {}
+        self.confused = {}
+        self._types_context = None
+        # Only /clock until the run has started: the participants wait for a COUNT of
+        # matched endpoints, so an extra reader or writer on a lock-step topic while they
+        # match could stand in for a real peer that has not matched yet (the run would then
+        # stall on a lost message). /clock is outside that check, and its first message
+        # is sent after every participant matched.
+        self.clock_pub = self.create_publisher(Clock, protocol.TOPICS['clock'].name,
+                                               messages.CLOCK_QOS)
+        self._clock_sub = self.create_subscription(Clock, protocol.TOPICS['clock'].name,
+                                                   self._on_clock, messages.CLOCK_QOS,
+                                                   raw=True)
+        self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog, clock=steady_clock())
+
+    def _on_clock(self, raw: bytes) -> None:
+        if self._own[raw]:
+            self._own[raw] -= 1
+            return
+        if not self.pubs and not self.finished.done():
+            self._arm()
+
+    def _arm(self) -> None:
+        self.running = True
+        qos = messages.LOCKSTEP_QOS
+        self.pubs = {key: self.create_publisher(t, protocol.TOPICS[key].name, qos)
+                     for key, t in INPUT_TOPICS.items()}
+        for key in REPLAYED:
+            self.create_subscription(INPUT_TOPICS[key], protocol.TOPICS[key].name,
+                                     lambda raw, key=key: self._observe(key, raw), qos,
+                                     raw=True)
+        # the start status the clock sent before this node listened (it is deterministic)
+        running = messages.diagnostic_array(0, protocol.CLOCK, 'running',
+                                            {'ttis': self.total_ttis or 0})
+        if self.total_ttis:
+            self.legit['status'].append((0, serialize_message(running)))
+        # another message type under an input topic's name, from a second DDS participant
+        # (one participant refuses two types on one topic name): DDS must not match it
+        self._types_context = rclpy.Context()
+        rclpy.init(context=self._types_context, domain_id=self.context.get_domain_id())
+        node = rclpy.create_node(self.get_name() + '_types', namespace=self.get_namespace(),
+                                 context=self._types_context,
+                                 start_parameter_services=False)
+        for key, wrong in (('uav_pose', String), ('bs_command', String),
+                           ('done', PoseStamped), ('channel_ack', String)):
+            self.confused[key] = node.create_publisher(wrong, protocol.TOPICS[key].name, qos)
+        self._types_node = node
+        self.get_logger().info('the run is going: fuzzing every input topic')
+
+    def _on_watchdog(self) -> None:
+        # the clock gone (killed, or the run ended unseen): stop as well
+        if self.running and self.pubs and \
+                self.count_publishers(protocol.TOPICS['status'].name) <= 1:
+            self.running = False
+            self.finish(0, 'sim_clock disappeared; stopping')
+
+    # observing the legitimate traffic ------------------------------------------------
+
+    def _observe(self, key: str, raw: bytes) -> None:
+        if self._own[raw]:
+            self._own[raw] -= 1  # our own message coming back
+            return
+        msg = deserialize_message(raw, INPUT_TOPICS[key])
+        if key == 'status':
+            self._on_status(msg, raw)
+            return
+        try:
+            k = self.tti_clock.index(messages.stamp_ns(
+                msg if isinstance(msg, Header) else msg.header))
+        except ValueError:
+            return  # an off-grid message is not the graph's (another fuzzer?)
+        memory = self.legit[key]
+        memory.append((k, raw))
+        del memory[:-REPLAY_MEMORY]
+        # the clock opens TTIs in order (a fuzzer started late takes the first it sees)
+        if key == 'open' and (self.open_k < 0 or k == self.open_k + 1):
+            self.open_k = k
+            self._fuzz(k)
+        self._observed += 1
+        if self._fuzzing(self.open_k):
+            rng = np.random.default_rng([self.seed, 1, self._observed])
+            if 'duplicate' in self.kinds and rng.random() < self.duplicate_probability:
+                self._publish_raw(key, raw, 'duplicate')
+
+    def _on_status(self, msg: DiagnosticArray, raw: bytes) -> None:
+        text = msg.status[0].message if msg.status else ''
+        if text == 'finished' or text.startswith('aborted'):
+            self.running = False
+            self.finish(0, f'run ended ({text[:60]}); fuzzed {self.fuzzed_ttis} TTIs, sent '
+                        f'{self.total_sent()} messages')
+
+    def _fuzzing(self, k: int) -> bool:
+        if not self.running or k < 0 or self.finished.done():
+            return False
+        return self.total_ttis is None or k < self.total_ttis - self.margin_ttis
+
+    # publishing ----------------------------------------------------------------------
+
+    def _publish(self, key: str, msg, kind: str) -> None:
+        raw = serialize_message(msg)
+        self._publish_raw(key, raw, kind)
+
+    def _publish_raw(self, key: str, raw: bytes, kind: str) -> None:
+        pub = self.pubs[key]
+        # count only what reaches every receiver: a writer drops what it sends before its
+        # readers have matched
+        if pub.get_subscription_count() < len(protocol.TOPICS[key].subscribers):
+            self.unmatched_skipped += 1
+            return
+        self._own[raw] += 1
+        pub.publish(raw)
+        self.sent[key][kind] += 1
+
+    def total_sent(self) -> int:
+        return sum(sum(c.values()) for c in self.sent.values())
+
+    def _fuzz(self, k: int) -> None:
+        if not self._fuzzing(k):
+            return
+        self.fuzzed_ttis += 1
+        rng = np.random.default_rng([self.seed, 0, k])
+        keys = list(INPUT_TOPICS)
+        for _ in range(self.per_tti):
+            key = keys[int(rng.integers(len(keys)))]
+            kinds = [k for k in self.kinds if k != 'duplicate'] or ['duplicate']
+            kind = kinds[int(rng.integers(len(kinds)))]
+            if kind == 'duplicate':
+                continue  # duplicates follow the legitimate traffic (see _observe)
+            if kind == 'replay':
+                self._replay(key, k, rng)
+            elif kind == 'type_confusion':
+                self._confuse(rng)
+            elif kind == 'clock':
+                sec = int(rng.integers(0, 2 ** 31))
+                self.clock_pub.publish(Clock(clock=Time(sec=sec, nanosec=int(
+                    rng.integers(0, 10 ** 9)))))
+                self.sent['clock']['clock'] += 1
+            else:
+                ns = self._bad_stamp(k, rng) if kind == 'stamp' else self.tti_clock.stamp_ns(k)
+                msg = self._message(key, ns, rng, malformed=kind == 'malformed')
+                if isinstance(ns, Time):
+                    (msg if isinstance(msg, Header) else msg.header).stamp = ns
+                self._publish(key, msg, kind)
+
+    def _replay(self, key: str, k: int, rng) -> None:
+        """An exact copy of a legitimate message of a closed TTI (or the 'running' status)."""
+        old = [raw for j, raw in self.legit[key] if j < k or key == 'status']
+        if not old:
+            key = 'status' if self.legit['status'] else key
+            old = [raw for j, raw in self.legit[key] if j < k or key == 'status']
+        if old:
+            self._publish_raw(key, old[int(rng.integers(len(old)))], 'replay')
+
+    def _confuse(self, rng) -> None:
+        if not self.confused:
+            return
+        key = sorted(self.confused)[int(rng.integers(len(self.confused)))]
+        pub = self.confused[key]
+        self.type_confusion_matched += pub.get_subscription_count()
+        pub.publish(pub.msg_type())
+        self.sent[key]['type_confusion'] += 1
+
+    def _bad_stamp(self, k: int, rng):
+        """A stamp no receiver may take for the open TTI k: ns, or a raw Time."""
+        tti = self.tti_clock.tti_ns
+        choice = int(rng.integers(5))
+        if choice == 0:  # off the TTI grid, near t_k
+            return self.tti_clock.stamp_ns(k) + int(rng.integers(1, tti))
+        if choice == 1 and k > 0:  # a TTI already closed
+            return self.tti_clock.stamp_ns(int(rng.integers(0, k)))
+        if choice == 2 and self.total_ttis is not None:  # after the end of the run
+            return self.tti_clock.stamp_ns(self.total_ttis + int(rng.integers(0, 10 ** 6)))
+        if choice == 3:  # negative time
+            return Time(sec=-int(rng.integers(1, 2 ** 31)), nanosec=0)
+        # (sec, nanosec) not normalized, naming a closed TTI (or an off-grid time at k = 0)
+        past = self.tti_clock.stamp_ns(int(rng.integers(0, k))) if k > 0 else 1
+        sec, nanosec = protocol.ns_to_stamp(past)
+        if sec == 0:
+            return Time(sec=0, nanosec=nanosec)
+        return Time(sec=sec - 1, nanosec=nanosec + protocol.NS_PER_S)
+
+    # message generators ---------------------------------------------------------------
+
+    def _bad_number(self, rng) -> float:
+        return (math.nan, math.inf, -math.inf)[int(rng.integers(3))]
+
+    def _vector(self, rng, malformed: bool) -> list[float]:
+        v = rng.normal(0.0, 50.0, 3).tolist()
+        if malformed:
+            v[int(rng.integers(3))] = self._bad_number(rng)
+        return v
+
+    def _message(self, key: str, ns, rng, malformed: bool):
+        ns = ns if isinstance(ns, int) else 0
+        if key in ('open', 'done'):
+            roles = ('intruder', '', 'UAV', 'uav ', protocol.CLOCK, 'metrics/', 'fuzzer')
+            if key == 'done' and (malformed or rng.random() < 0.5):
+                role = roles[int(rng.integers(len(roles)))]
+            elif key == 'done':
+                role = protocol.PARTICIPANTS[int(rng.integers(len(protocol.PARTICIPANTS)))]
+            else:
+                role = 'fuzz'
+            if key == 'open' and malformed:  # no content to spoil: an off-grid stamp
+                ns += int(rng.integers(1, self.tti_clock.tti_ns))
+            return messages.header(ns, frame_id=role)
+        if key == 'ready':
+            texts = ('', 'uav', '|'.join(['intruder'] * 5), 'uav|uav|/|0' + '|x' * 3,
+                     'x' * int(rng.integers(1, 500)))
+            return Header(stamp=messages.stamp(ns), frame_id=texts[int(rng.integers(5))])
+        if key == 'status':
+            texts = ('', 'runnning', 'RUNNING', 'finished ', 'abort', 'paused')
+            msg = messages.diagnostic_array(ns, 'sim_clock', texts[int(rng.integers(6))], {})
+            if rng.random() < 0.3:
+                msg.status = []
+            return msg
+        # without ``malformed`` the content is valid: only the stamp makes it wrong
+        if key == 'uav_pose':
+            return messages.pose_stamped(ns, self._vector(rng, malformed))
+        if key == 'target_odom':
+            spoil = int(rng.integers(2)) if malformed else -1
+            return messages.odometry(ns, self._vector(rng, spoil == 0),
+                                     self._vector(rng, spoil == 1))
+        if key == 'bs_command':
+            return (self._bad_command(ns, rng) if malformed
+                    else messages.twist_stamped(ns, [0.0, 0.0, 0.0], 1))
+        if key == 'channel_command':
+            return (self._bad_downlink_command(ns, rng) if malformed
+                    else messages.twist_stamped(ns, [0.0, 0.0, 0.0], 0.0))
+        if key == 'channel_ack':
+            return (self._bad_ack(ns, rng) if malformed
+                    else messages.ack_message(ns, 0.5 * self.tti_s, [False, True], 2))
+        count = self.L
+        positions = [self._vector(rng, False) for _ in range(count)]
+        if not malformed:
+            pass
+        elif rng.random() < 0.5:
+            count = int(rng.choice([0, self.L - 1, self.L + 1, 3 * self.L]))
+            positions = [self._vector(rng, False) for _ in range(count)]
+        else:
+            positions[int(rng.integers(count))] = self._vector(rng, True)
+        return messages.pose_array(ns, positions)
+
+    def _bad_command(self, ns: int, rng) -> TwistStamped:
+        velocity = [0.0, 0.0, 0.0]
+        k_max = 1.0
+        choice = int(rng.integers(4))
+        if choice == 0:
+            velocity[int(rng.integers(3))] = self._bad_number(rng)
+        elif choice == 1:  # outside the action set
+            velocity[int(rng.integers(3))] = self.velocity_high_mps * (1.0 + rng.random()) + 1e-6
+        elif choice == 2:
+            k_max = float(rng.choice([0.0, -1.0, self.k_cap + 1.0, 1.5, 2 ** 40]))
+        else:
+            k_max = self._bad_number(rng)
+        return messages.twist_stamped(ns, velocity, k_max)
+
+    def _bad_downlink_command(self, ns: int, rng) -> TwistStamped:
+        choice = int(rng.integers(3))
+        if choice == 0:
+            return messages.twist_stamped(ns, self._vector(rng, True), 0.0)
+        decode_time_s = (-rng.random() * self.tti_s - 1e-12 if choice == 1
+                         else self.tti_s * (1.0 + rng.random()) + 1e-12)
+        if rng.random() < 0.2:
+            decode_time_s = math.nan
+        return messages.twist_stamped(ns, [0.0, 0.0, 0.0], decode_time_s)
+
+    def _bad_ack(self, ns: int, rng) -> DiagnosticArray:
+        msg = messages.ack_message(ns, 0.5 * self.tti_s, [False, True], 2)
+        values = msg.status[0].values
+        choice = int(rng.integers(7))
+        if choice == 0:  # a key missing
+            del values[int(rng.integers(len(values)))]
+        elif choice == 1:  # unparsable numbers
+            values[int(rng.choice([1, 2, 3]))].value = ('', 'two', '1e999x', '0x10')[
+                int(rng.integers(4))]
+        elif choice == 2:  # more transmissions than K_max, or K_max over the cap
+            values[2].value = str(self.k_cap + 1)
+        elif choice == 3:  # decoded but no ACK / not decoded but an ACK
+            values[4].value = 'NACK,NACK'
+        elif choice == 4:  # items that are not ACK/NACK
+            values[4].value = 'NACK,YES'
+        elif choice == 5:  # another status name (type confusion inside DiagnosticArray)
+            msg.status[0].name = 'uplink'
+        else:  # a NaN decode time
+            values[1].value = 'nan'
+        if rng.random() < 0.1:
+            msg.status.append(DiagnosticStatus(name='downlink', values=[KeyValue()]))
+            msg.status.reverse()
+        return msg
+
+    # the end --------------------------------------------------------------------------
+
+    def counts(self) -> dict:
+        return {'seed': self.seed, 'fuzzed_ttis': self.fuzzed_ttis,
+                'total_sent': self.total_sent(),
+                'sent': {key: dict(c) for key, c in sorted(self.sent.items())},
+                'type_confusion_matched': self.type_confusion_matched,
+                'skipped_unmatched': self.unmatched_skipped}
+
+    def finish(self, exit_code: int, reason: str = '') -> None:
+        if self.finished.done():
+            return
+        if self._types_context is not None:
+            self._types_node.destroy_node()
+            rclpy.try_shutdown(context=self._types_context)
+            self._types_context = None
+        if self.output_file is not None:
+            self.output_file.parent.mkdir(parents=True, exist_ok=True)
+            self.output_file.write_text(json.dumps(self.counts(), indent=2) + '\n',
+                                        encoding='utf-8')
+        super().finish(exit_code, reason)
+
+
+def main(args=None) -> int:
+    return run_node(FuzzerNode, args)
+
+
+if __name__ == '__main__':
+    import sys
+    sys.exit(main())
