@@ -226,7 +226,8 @@ class FuzzerNode(SimNode):
         pub = self.pubs[key]
         # count only what reaches every receiver: a writer drops what it sends before its
         # readers have matched
-        if pub.get_subscription_count() < len(protocol.TOPICS[key].subscribers):
+        own_readers = 1 if key in REPLAYED else 0  # this node's observer counts as well
+        if pub.get_subscription_count() < len(protocol.TOPICS[key].subscribers) + own_readers:
             self.unmatched_skipped += 1
             return
         self._own[raw] += 1
