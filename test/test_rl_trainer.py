@@ -129,3 +129,14 @@ def test_history_features_measure_the_target_displacement(scenario):
     assert np.allclose(f1[:, 3:6], moved, atol=1e-6)
     assert np.allclose(f1[:, 0:3], step.observation.relative_position_m / 2.0, atol=1e-6)
     assert np.allclose(f1[:, 10], step.observation.previous_k_max / 10.0)
+
+
+def test_select_best_returns_the_best_validation_snapshot(scenario):
+    config = preset('tuned', TINY | {'eval_interval': 20, 'select_best': True})
+    result = train(scenario, config, seed=7)
+    scores = [row['eval/success'] for row in result.history]
+    assert len(scores) == 3
+    assert result.selected_updates == 20 * (1 + scores.index(max(scores)))
+    assert result.training_record()['selected_updates'] == result.selected_updates
+    with pytest.raises(ValueError, match='select_best=True needs eval_interval'):
+        DQNConfig(select_best=True, eval_interval=0)

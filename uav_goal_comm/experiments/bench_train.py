@@ -99,13 +99,13 @@ def run(args: argparse.Namespace) -> int:
                               'transmissions_per_tti': ev.transmissions_per_tti}
             gap = row['converged']['success'] - row['budget']['success']
             row['gap_to_converged'] = gap
-            row['met_target'] = bool(gap <= CONVERGENCE_TOLERANCE
+            row['met_target'] = bool(abs(gap) <= CONVERGENCE_TOLERANCE
                                      and row['budget']['wall_s'] <= CONVERGENCE_TARGET_S)
             rows.append(row)
             print(f'  {variant:8s} budget {row["budget"]["success"]:.4f} in '
                   f'{row["budget"]["wall_s"]:.0f} s; {args.converged_factor}x '
                   f'{row["converged"]["success"]:.4f} in {row["converged"]["wall_s"]:.0f} s; '
-                  f'gap {gap:+.4f} (target <= {CONVERGENCE_TOLERANCE} in '
+                  f'gap {gap:+.4f} (target |gap| <= {CONVERGENCE_TOLERANCE} in '
                   f'<= {CONVERGENCE_TARGET_S} s: {"met" if row["met_target"] else "NOT met"})',
                   flush=True)
         summary['convergence'] = rows

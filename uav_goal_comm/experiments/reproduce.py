@@ -48,7 +48,7 @@ PAPER_RATIOS_AT_2M = {'deepp_kmax1': 1.54, 'deepp_learned': 2.06}
 PROFILES = {
     'full': {'episodes': 1000, 'agents': 'per_threshold', 'dqn': {}},
     'quick': {'episodes': 200, 'agents': 'shared',
-              'dqn': {'total_updates': 1500, 'learning_starts': 1000, 'eval_interval': 0}},
+              'dqn': {'total_updates': 3000, 'learning_starts': 1000, 'eval_interval': 0}},
 }
 CURVES = ('p_controller_kmax1', 'p_controller_kmax_limit', 'deepp_kmax1', 'deepp_learned',
           'velocity_oracle')

@@ -62,6 +62,9 @@ class DQNConfig:
     eval_interval: int = doc('gradient updates between periodic greedy evaluations, '
                              '0 disables [assumption]', 10_000)
     eval_episodes: int = doc('episodes per periodic evaluation [assumption]', 200)
+    select_best: bool = doc('return the network of the periodic evaluation (on the '
+                            'validation seed, never the test seed) with the highest success '
+                            'instead of the last one [option]', False)
     torch_threads: int = doc('torch intra-op threads; 1 is fastest for this small net and '
                              'keeps runs bit-reproducible', 1)
 
@@ -92,6 +95,8 @@ class DQNConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 errors.append(f'{name}={value!r} (must be a non-negative integer)')
+        if self.select_best and not self.eval_interval:
+            errors.append('select_best=True needs eval_interval > 0')
         if self.max_grad_norm < 0:
             errors.append(f'max_grad_norm={self.max_grad_norm!r} (must be >= 0)')
         if errors:

@@ -53,13 +53,15 @@ class TrainResult:
     wall_s: float
     update_s: float            #: wall time spent in gradient updates
     history: list              #: one dict per log row (LOG_FIELDS)
+    selected_updates: int = 0  #: updates of the returned network (< updates if select_best)
 
     def policy(self, name: str | None = None) -> DQNPolicy:
         return DQNPolicy(self.network, self.feature_spec, self.scenario, name=name)
 
     def training_record(self, command: str | None = None) -> dict:
         return {'seed': self.seed, 'distance_threshold_m': self.distance_threshold_m,
-                'updates': self.updates, 'env_steps': self.env_steps,
+                'updates': self.updates, 'selected_updates': self.selected_updates,
+                'env_steps': self.env_steps,
                 'wall_s': round(self.wall_s, 3), 'command': command,
                 'torch': str(torch.__version__)}
 
@@ -137,6 +139,7 @@ def _train(scenario, config, seed, d_th, eval_seed, log_csv, progress, on_log):
         writer.writeheader()
 
     history = []
+    best = (-1.0, 0, None)  # (validation success, updates, state_dict) for select_best
     updates = env_steps = 0
     update_s = 0.0
     losses, qs, rewards = [], [], []
@@ -186,6 +189,9 @@ def _train(scenario, config, seed, d_th, eval_seed, log_csv, progress, on_log):
                                                  batch_size=config.eval_episodes,
                                                  seed=eval_seed)
                         online.train()
+                        if config.select_best and result.success_mean[0] > best[0]:
+                            best = (float(result.success_mean[0]), updates,
+                                    {k: v.clone() for k, v in online.state_dict().items()})
                         row.update({'eval/success': float(result.success_mean[0]),
                                     'eval/success_ci95': float(result.success_ci95[0]),
                                     'eval/reward': result.mean_reward})
@@ -209,9 +215,13 @@ def _train(scenario, config, seed, d_th, eval_seed, log_csv, progress, on_log):
             bar.close()
         if log_file is not None:
             log_file.close()
+    selected = updates
+    if config.select_best and best[2] is not None:
+        online.load_state_dict(best[2])
+        selected = best[1]
     online.eval()
     return TrainResult(online, spec, scenario, config, seed, d_th, updates, env_steps,
-                       time.perf_counter() - start, update_s, history)
+                       time.perf_counter() - start, update_s, history, selected)
 
 
 def _update(online, target, optimizer, loss_fn, replay, rng, config):
