@@ -13,7 +13,7 @@
 /**/sim_clock:
   ros__parameters:
     use_sim_time: false          # the clock is the source of sim time
-    episodes: 10                 # episodes of timing.episode_ttis TTIs each
+    episodes: 100                # episodes of timing.episode_ttis TTIs each
     stall_timeout_s: 10.0        # abort when a TTI does not close for this long (wall s)
 /**/bs_agent:
   ros__parameters:

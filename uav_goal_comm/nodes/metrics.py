@@ -91,6 +91,9 @@ class MetricsNode(Participant):
             return
         self.accept(key)
         if self.inbox.ready():
+            # everything of TTI k is consumed: report it first, so that the clock can open
+            # TTI k + 1 while this node computes (its callbacks still run one at a time)
+            self.done(k)
             self._close(k)
 
     def _on_uav(self, msg: PoseArray) -> None:
@@ -134,7 +137,6 @@ class MetricsNode(Participant):
         if n == self.N - 1:
             self._close_episode(episode, ns)
         self._expect(k + 1)
-        self.done(k)
 
     def _close_episode(self, episode: int, ns: int) -> None:
         success = success_probability(self._episode_distances[None], self.thresholds_m)[0]

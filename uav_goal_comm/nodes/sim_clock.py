@@ -88,8 +88,10 @@ class SimClockNode(SimNode):
         self.done_roles = set()
         self._progress_s = time.monotonic()
         ns = self.tti_clock.stamp_ns(k)
-        self.clock_pub.publish(Clock(clock=messages.stamp(ns)))
+        # sim/open first: it starts the TTI's causal chain, while /clock (five readers, no
+        # one waits for it: stamps come from the TTI index) is off the critical path
         self.open_pub.publish(messages.header(ns, frame_id=''))
+        self.clock_pub.publish(Clock(clock=messages.stamp(ns)))
 
     def _on_done(self, msg: Header) -> None:
         try:

@@ -28,6 +28,8 @@ class TargetNode(Participant):
         # the constructor draws once, like BatchEnv's, before the first reset() draws again
         self.target = make_target(self.scenario, 1, stream(self.scenario.seed, 'target'))
         self.odom_pub = self.publisher('target_odom', Odometry)
+        self.subsamples_writer = messages.PoseArrayWriter(
+            self.scenario.timing.subsamples_per_tti)
         self.subsamples_pub = self.publisher('target_subsamples', PoseArray)
         self.subscription('open', Header, self._on_open)
         self.k = 0  # the TTI whose sim/open this node expects
@@ -48,7 +50,7 @@ class TargetNode(Participant):
         self.odom_pub.publish(messages.odometry(ns, self.target.position_m[0],
                                                 self.target.velocity_mps[0]))
         subsamples = self.target.step()
-        self.subsamples_pub.publish(messages.pose_array(ns, subsamples[0]))
+        self.subsamples_pub.publish(self.subsamples_writer.fill(ns, subsamples[0]))
         self.k = k + 1
         self.done(k)
 

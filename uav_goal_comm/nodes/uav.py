@@ -32,6 +32,8 @@ class UavNode(Participant):
         self.uav = UavKinematics(self.scenario, 1)
         self.tti_s = self.scenario.timing.tti_s
         self.pose_pub = self.publisher('uav_pose', PoseStamped)
+        self.subsamples_writer = messages.PoseArrayWriter(
+            self.scenario.timing.subsamples_per_tti)
         self.subsamples_pub = self.publisher('uav_subsamples', PoseArray)
         self.subscription('open', Header, self._on_open)
         self.subscription('channel_command', TwistStamped, self._on_command)
@@ -81,7 +83,7 @@ class UavNode(Participant):
             return
         self.accept('channel_command')
         subsamples = self.uav.step(velocity[None, :], np.array([decode_time_s]))
-        self.subsamples_pub.publish(messages.pose_array(self.tti_clock.stamp_ns(k),
+        self.subsamples_pub.publish(self.subsamples_writer.fill(self.tti_clock.stamp_ns(k),
                                                         subsamples[0]))
         self.inbox.expect('channel_command', None)
         self.inbox.expect('open', k + 1)
