@@ -1,0 +1,98 @@
+"""Message accounting across the graph, without rclpy: every node's ledger (what it sent per
+publisher topic, what it accepted and rejected per subscription topic) and the audit that
+finds messages lost inside the emulation.
+
+Inside the emulation every lock-step topic carries exactly one legitimate message per TTI
+from its publisher to each of its subscribers, so over a run each subscriber must have
+accepted exactly what the publishers of the topic sent. ``dropped`` is the shortfall
+(sent - accepted) per (topic, subscriber); any dropped message -- other than the emulated
+radio loss, which is a field of channel/ack, not a missing message -- fails the run.
+"""
+
+from __future__ import annotations
+
+from . import protocol
+
+#: the topics with one message per TTI from each publisher to each subscriber (audited);
+#: sim/ready (repeated heartbeats) and sim/status (a handshake) are counted but not audited
+AUDITED = ('open', 'done', 'uav_pose', 'target_odom', 'bs_command', 'channel_command',
+           'channel_ack', 'uav_subsamples', 'target_subsamples')
+
+#: name of the DiagnosticStatus that carries a node's ledger on the diagnostics topic
+STATUS_NAME = 'message accounting'
+
+
+def ledger_values(sent: dict[str, int], received: dict[str, dict[str, int]]) -> dict[str, int]:
+    """A ledger as flat DiagnosticStatus values: '<topic>.sent' / '.accepted' / '.rejected'."""
+    values = {f'{protocol.TOPICS[k].name}.sent': int(n) for k, n in sorted(sent.items())}
+    for key, counts in sorted(received.items()):
+        for field in ('accepted', 'rejected'):
+            values[f'{protocol.TOPICS[key].name}.{field}'] = int(counts[field])
+    return values
+
+
+_KEY_OF_NAME = {t.name: k for k, t in protocol.TOPICS.items()}
+
+
+def parse_ledger(values: dict[str, str]) -> dict:
+    """The inverse of ``ledger_values``: {'sent': {key: n}, 'received': {key: {accepted,
+    rejected}}}; ValueError on anything else."""
+    sent, received = {}, {}
+    for name, text in values.items():
+        topic, _, field = name.rpartition('.')
+        key = _KEY_OF_NAME.get(topic)
+        try:
+            count = int(text)
+        except ValueError:
+            count = -1
+        if key is None or field not in ('sent', 'accepted', 'rejected') or count < 0:
+            raise ValueError(f'malformed accounting entry {name!r}: {text!r}')
+        if field == 'sent':
+            sent[key] = count
+        else:
+            received.setdefault(key, {'accepted': 0, 'rejected': 0})[field] = count
+    return {'sent': sent, 'received': received}
+
+
+def audit(ledgers: dict[str, dict]) -> dict:
+    """Compare what was sent with what was accepted on every audited topic.
+
+    ``ledgers``: role -> parsed ledger. Returns {'missing_ledgers': [roles], 'dropped':
+    {'<topic> -> <role>': n}, 'unexpected': {...: n} (accepted more than sent), 'lost': total
+    dropped, 'rejected': total rejected, 'topics': {topic: {'sent': n, role: accepted}}}.
+    """
+    roles = (protocol.CLOCK,) + protocol.PARTICIPANTS
+    missing = [r for r in roles if r not in ledgers]
+    dropped, unexpected, topics = {}, {}, {}
+    for key in AUDITED:
+        topic = protocol.TOPICS[key]
+        if any(p not in ledgers for p in topic.publishers):
+            continue
+        sent = sum(ledgers[p]['sent'].get(key, 0) for p in topic.publishers)
+        row = {'sent': sent}
+        for role in topic.subscribers:
+            if role not in ledgers:
+                continue
+            accepted = ledgers[role]['received'].get(key, {}).get('accepted', 0)
+            row[role] = accepted
+            if accepted < sent:
+                dropped[f'{topic.name} -> {role}'] = sent - accepted
+            elif accepted > sent:
+                unexpected[f'{topic.name} -> {role}'] = accepted - sent
+        topics[topic.name] = row
+    rejected = sum(c['rejected'] for ledger in ledgers.values()
+                   for c in ledger['received'].values())
+    return {'missing_ledgers': missing, 'dropped': dropped, 'unexpected': unexpected,
+            'lost': sum(dropped.values()), 'rejected': rejected, 'topics': topics}
+
+
+def audit_problems(result: dict) -> list[str]:
+    """What makes a finished run fail its accounting ([] = nothing lost, nothing extra)."""
+    problems = []
+    if result['missing_ledgers']:
+        problems.append(f'no message accounting from {result["missing_ledgers"]}')
+    if result['dropped']:
+        problems.append(f'messages lost inside the emulation: {result["dropped"]}')
+    if result['unexpected']:
+        problems.append(f'more accepted than sent (an impostor?): {result["unexpected"]}')
+    return problems
