@@ -12,7 +12,6 @@ import pytest
 
 from uav_goal_comm.core.actions import ActionSpace
 from uav_goal_comm.core.config import load_scenario
-from uav_goal_comm.core.env import BatchEnv
 from uav_goal_comm.core.policies import PController
 from uav_goal_comm.nodes.reference import first_difference
 from uav_goal_comm.nodes.reference import reference_records
@@ -154,11 +153,13 @@ def test_missing_node_is_reported_by_name(tmp_path, ros_domain_id):
     assert 'uav/pose: 0/1 publishers' in results[0][1]
 
 
-def test_core_env_reference_is_the_evaluator(tmp_path):
-    """The reference the ROS runs are compared with is BatchEnv(scenario, 1) itself."""
+def test_run_all_with_the_shipped_dqn_equals_core_env(tmp_path, ros_domain_id):
+    """The README's main job (the shipped checkpoint, default path), one short episode."""
+    from uav_goal_comm.rl.policy import DEFAULT_CHECKPOINT
+    from uav_goal_comm.rl.policy import DQNPolicy
+    assert DEFAULT_CHECKPOINT.is_file()
+    proc = run_all(tmp_path, ros_domain_id, '--policy', 'dqn', '--episodes', '1')
+    assert proc.returncode == 0, proc.stdout + proc.stderr
     scenario = load_scenario(None, OVERRIDES)
-    records = reference_records(scenario, PController(scenario), 1)
-    env = BatchEnv(scenario, 1)
-    env.reset()
-    assert records[0]['uav_m'] != records[1]['uav_m'] and len(records) == 20
-    assert env.episode_ttis == 20
+    reference = reference_records(scenario, DQNPolicy.from_checkpoint(None, scenario), 1)
+    assert first_difference(read_records(tmp_path), reference) is None
