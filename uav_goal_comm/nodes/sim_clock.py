@@ -88,10 +88,11 @@ class SimClockNode(SimNode):
         self.done_roles = set()
         self._progress_s = time.monotonic()
         ns = self.tti_clock.stamp_ns(k)
-        # sim/open first: it starts the TTI's causal chain, while /clock (five readers, no
-        # one waits for it: stamps come from the TTI index) is off the critical path
-        self.open_pub.publish(messages.header(ns, frame_id=''))
+        # time advances first, then the TTI opens: a node usually sees /clock = t_k before
+        # sim/open (not guaranteed across topics; no node relies on it, stamps come from k).
+        # Publishing sim/open first measured no faster across processes.
         self.clock_pub.publish(Clock(clock=messages.stamp(ns)))
+        self.open_pub.publish(messages.header(ns, frame_id=''))
 
     def _on_done(self, msg: Header) -> None:
         try:
