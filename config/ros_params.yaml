@@ -9,6 +9,7 @@
     scenario_file: ''            # '' = the packaged config/scenario.yaml
     # scenario_overrides: ['seed=1', 'timing.episode_ttis=20']
     start_timeout_s: 60.0        # wall s to wait for every node to match
+    liveness_timeout_s: 3.0      # wall s of silence after which a node counts as dead
     executor: events             # events | single_threaded
 /**/sim_clock:
   ros__parameters:

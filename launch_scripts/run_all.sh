@@ -17,6 +17,9 @@
 #                       (default: results/ros/<policy>_seed<S>_<time>)
 #   --executor NAME     events (default) | single_threaded
 #   --timeout S         give up after S wall seconds (default 0 = no limit)
+#   --grace S           when a node fails, wait up to S wall seconds for the others to stop
+#                       on their own (the clock aborts the run, metrics writes the partial
+#                       summary) before stopping them (default 20)
 set -euo pipefail
 
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -27,7 +30,7 @@ python=$venv/bin/python
 nodes=(sim_clock channel uav target metrics bs_agent)
 
 policy=p_controller checkpoint='' episodes='' seed='' namespace='' executor=''
-domain_id=${ROS_DOMAIN_ID:-0} timeout_s=0 output_dir=''
+domain_id=${ROS_DOMAIN_ID:-0} timeout_s=0 output_dir='' grace_s=20
 params=$root/config/ros_params.yaml
 [[ -f $params ]] || params=$root/share/uav_goal_comm/config/ros_params.yaml
 overrides=()
@@ -47,11 +50,12 @@ while [[ $# -gt 0 ]]; do
     --output-dir) need "$@"; output_dir=$2; shift 2 ;;
     --executor) need "$@"; executor=$2; shift 2 ;;
     --timeout) need "$@"; timeout_s=$2; shift 2 ;;
+    --grace) need "$@"; grace_s=$2; shift 2 ;;
     policy:=*) policy=${1#*:=}; shift ;;
     checkpoint:=*) checkpoint=${1#*:=}; shift ;;
     episodes:=*) episodes=${1#*:=}; shift ;;
     seed:=*) seed=${1#*:=}; shift ;;
-    -h|--help) sed -n '2,21p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,24p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) die "unknown argument '$1' (see --help)" ;;
   esac
 done
@@ -60,6 +64,7 @@ done
 [[ $seed == '' || $seed =~ ^[0-9]+$ ]] || die "--seed must be a non-negative integer, got '$seed'"
 [[ $domain_id =~ ^[0-9]+$ ]] && (( domain_id <= 232 )) || die "--domain-id must be 0..232, got '$domain_id'"
 [[ $timeout_s =~ ^[0-9]+$ ]] || die "--timeout must be whole seconds, got '$timeout_s'"
+[[ $grace_s =~ ^[0-9]+$ ]] || die "--grace must be whole seconds, got '$grace_s'"
 [[ -f $params ]] || die "params file not found: $params"
 [[ -n $python && -x $python ]] || die "no Python: run launch_scripts/setup.sh first"
 
@@ -108,6 +113,7 @@ q() { [[ $1 != *"'"* ]] || die "quotes are not allowed in '$1'"; printf "'%s'" "
   echo '  ros__parameters:'
   echo "    use_sim_time: false"
   [[ -n $episodes ]] && echo "    episodes: $episodes"
+  echo "    output_dir: $(q "$output_dir")"  # the partial summary, if metrics dies
   echo '/**/bs_agent:'
   echo '  ros__parameters:'
   echo "    policy: $(q "$policy")"
@@ -166,6 +172,18 @@ while [[ ${#rc_of[@]} -lt ${#nodes[@]} ]]; do
     if [[ $rc != 0 ]]; then
       echo "run_all: $node exited with code $rc; last lines of $output_dir/$node.log:" >&2
       tail -n 15 "$output_dir/$node.log" >&2
+      # the others notice (the clock names the dead node and aborts the run, metrics or
+      # the clock writes the partial summary): give them the grace period to do so
+      for _ in $(seq $((grace_s * 10))); do
+        any=0
+        for other in "${nodes[@]}"; do kill -0 "${pid_of[$other]}" 2>/dev/null && any=1; done
+        [[ $any == 0 ]] && break
+        sleep 0.1
+      done
+      grep -h 'aborted: ' "$output_dir/sim_clock.log" 2>/dev/null | tail -n 1 | \
+        sed 's/^.*\]: /run_all: sim_clock: /' >&2 || true
+      [[ -f $output_dir/summary.json ]] && \
+        echo "run_all: partial results (marked incomplete) in $output_dir" >&2
       cleanup
       exit 1
     fi
@@ -179,6 +197,11 @@ while [[ ${#rc_of[@]} -lt ${#nodes[@]} ]]; do
 done
 
 [[ -f $output_dir/summary.json ]] || { echo "run_all: metrics wrote no summary" >&2; exit 1; }
+if ! "$python" -c 'import json, sys; sys.exit(json.load(open(sys.argv[1])).get("failed", True))' \
+    "$output_dir/summary.json"; then
+  echo "run_all: the run is marked failed in $output_dir/summary.json" >&2
+  exit 1
+fi
 grep -h 'finished .* TTIs in' "$output_dir/sim_clock.log" | sed 's/^.*\]: /sim_clock: /' || true
 "$python" -m uav_goal_comm.nodes.summary "$output_dir/summary.json"
 echo "run_all: per-TTI records in $output_dir/ttis.jsonl"

@@ -92,8 +92,9 @@ def test_every_subscribed_topic_has_a_publisher_and_matches_are_counted():
         assert topic.publishers, key
         assert not topic.name.startswith('/') or key == 'clock'
     publishes, subscribes = protocol.expected_matches('bs_agent')
-    assert publishes == {'ready': 1, 'done': 1, 'bs_command': 1}
+    assert publishes == {'ready': 1, 'done': 1, 'bs_command': 1, 'diagnostics': 1}
     assert subscribes == {'status': 1, 'uav_pose': 1, 'target_odom': 1, 'channel_ack': 1}
+    assert protocol.expected_matches('metrics')[1]['diagnostics'] == 6  # every ledger
     clock_pub, clock_sub = protocol.expected_matches('sim_clock')
     assert clock_pub['status'] == 5 and clock_sub['done'] == 5
 

@@ -21,11 +21,10 @@ from uav_goal_comm.nodes.reference import reference_records
 
 ROOT = Path(__file__).resolve().parents[1]
 OVERRIDES = ['timing.episode_ttis=20']
-#: sim/ready is only read until the run starts; afterwards the clock ignores it (also the
-#: participants' own repeats), so fuzz on it after the start shows in no counter
-# TODO(reliability): sim/status joins COUNTED once Participant rejects unknown and repeated
-# statuses (common.py belongs to the ROS engineer until /work/briefs/ROS_DONE)
-COUNTED = tuple(k for k in INPUT_TOPICS if k not in ('ready', 'status'))
+#: topics whose accepted count is the same in every run of a seed; on sim/ready (the
+#: participants' heartbeats), /clock (the clock's) and diagnostics (ledgers sent at the last
+#: TTI and at the end) it depends on the wall time taken
+COUNTED = tuple(k for k in INPUT_TOPICS if k not in ('ready', 'diagnostics'))
 
 
 def _delivered(fuzz_counts: dict) -> dict:
@@ -35,23 +34,39 @@ def _delivered(fuzz_counts: dict) -> dict:
 
 
 def _accounting(nodes: dict) -> dict:
-    return {role: {key: dict(a) for key, a in node.accounting.items()}
-            for role, node in nodes.items()}
+    return {role: node.ledger() for role, node in nodes.items()}
 
 
-def check_fuzzed_accounting(clean: dict, fuzzed: dict, fuzz_counts: dict) -> int:
-    """Every counted topic: accepted as in the clean run, rejected = clean + delivered fuzz.
-    Returns the number of rejections the fuzz caused."""
+def check_fuzzed_accounting(clean: dict, fuzzed: dict, fuzz_counts: dict,
+                            exact=COUNTED) -> tuple[int, int]:
+    """Race-free by construction: on every ``exact`` topic each receiver accepted exactly
+    what it accepted in the clean run (no fuzz message was taken: a duplicate of a legitimate
+    message may be taken in its place, then the original is rejected), and on every input
+    topic it rejected more than in the clean run but at most the clean run's rejections plus
+    the fuzz it was sent (a fuzz message still queued when a node stopped, or sent after its
+    last ledger, is not counted; so no equality). Returns (rejections the fuzz caused, fuzz
+    deliveries = messages x their subscribers)."""
     delivered = _delivered(fuzz_counts)
-    caused = 0
-    for key in COUNTED:
+    caused = expected = 0
+    for key in INPUT_TOPICS:
         for role in protocol.TOPICS[key].subscribers:
-            got, want = fuzzed[role][key], clean[role][key]
-            assert got['accepted'] == want['accepted'], (role, key, got, want)
-            assert got['rejected'] == want['rejected'] + delivered[key], (
+            got, want = fuzzed[role]['received'][key], clean[role]['received'][key]
+            if key in exact:
+                assert got['accepted'] == want['accepted'], (role, key, got, want)
+            assert want['rejected'] < got['rejected'] <= want['rejected'] + delivered[key], (
                 role, key, got, want, delivered[key])
-            caused += delivered[key]
-    return caused
+            caused += got['rejected'] - want['rejected']
+            expected += delivered[key]
+    # /clock: the participants' guard drops the negative times before rclpy's TimeSource
+    # (which would raise); the TimeSource reads /clock best effort with depth 1, so a burst
+    # may overwrite some before they are read: at most what was sent, and some
+    negative = fuzz_counts['negative_clock']
+    for role in protocol.PARTICIPANTS:
+        rejected = fuzzed[role]['received']['clock']['rejected']
+        assert 0 < rejected <= negative, (role, rejected, negative)
+        caused += rejected
+        expected += negative
+    return caused, expected
 
 
 def test_fuzzed_in_process_run_equals_the_clean_run(ros_domain_id):
@@ -77,10 +92,10 @@ def test_fuzzed_in_process_run_equals_the_clean_run(ros_domain_id):
     counts = fuzzers[0].counts()
     assert counts['fuzzed_ttis'] >= 20 and counts['type_confusion_matched'] == 0
     assert all(_delivered(counts)[key] > 0 for key in INPUT_TOPICS), counts
-    caused = check_fuzzed_accounting(_accounting(clean.nodes), _accounting(fuzzed.nodes), counts)
-    assert caused >= counts['total_sent'] // 2
+    caused, expected = check_fuzzed_accounting(_accounting(clean.nodes),
+                                               _accounting(fuzzed.nodes), counts)
     print(f'in-process fuzz: {counts["total_sent"]} messages over {counts["fuzzed_ttis"]} TTIs, '
-          f'{caused} rejections, 0 accepted, results equal')
+          f'{expected} deliveries, {caused} rejected, 0 accepted, results equal')
 
 
 def test_fuzzer_process_against_run_all(tmp_path, ros_domain_id):
@@ -96,7 +111,7 @@ def test_fuzzer_process_against_run_all(tmp_path, ros_domain_id):
     fuzzer = subprocess.Popen(
         [sys.executable, '-m', 'uav_goal_comm.nodes.fuzzer', '--ros-args',
          '-p', f'scenario_overrides:={OVERRIDES}', '-p', 'seed:=11',
-         '-p', 'messages_per_tti:=6', '-p', f'episodes:={episodes}',
+         '-p', 'messages_per_tti:=6', '-p', f'episodes:={episodes}', '-p', 'margin_ttis:=20',
          '-p', f'output_file:={counts_file}'],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
@@ -114,10 +129,25 @@ def test_fuzzer_process_against_run_all(tmp_path, ros_domain_id):
         scenario, PController(scenario), episodes)) is None
     counts = json.loads(counts_file.read_text())
     assert counts['fuzzed_ttis'] > 0 and counts['type_confusion_matched'] == 0
-    delivered = _delivered(counts)
     summary = json.loads((out / 'summary.json').read_text())
+    assert summary['complete'] and not summary['failed'] and summary['messages_lost'] == 0
+    # a clean run's counts, derived: one accepted message per TTI and subscriber (sim/done:
+    # one per participant; sim/status: 'running' and 'finished'), nothing rejected
     ttis = episodes * scenario.timing.episode_ttis
-    for key in ('uav_subsamples', 'target_subsamples', 'channel_ack'):
-        assert summary['accounting'][key] == {'accepted': ttis, 'rejected': delivered[key]}
+    clean = {role: {'received': {key: {'accepted': ttis, 'rejected': 0}
+                                 for key in ledger['received']}}
+             for role, ledger in summary['accounting'].items()}
+    clean['sim_clock']['received']['done']['accepted'] = ttis * len(protocol.PARTICIPANTS)
+    for role in protocol.PARTICIPANTS:
+        clean[role]['received']['status']['accepted'] = 0
+        clean[role]['received']['clock']['rejected'] = 0
+        # the ledger in the summary is the one sent with the last sim/done (before
+        # 'finished') or at the end: 'running' and perhaps 'finished', never a fuzz status
+        assert summary['accounting'][role]['received']['status']['accepted'] in (1, 2)
+    # Across processes a node's ledger in the summary is the one it sent with its last
+    # sim/done: a fuzz message still queued behind that is consumed but not in the summary.
+    caused, expected = check_fuzzed_accounting(
+        clean, summary['accounting'], counts, exact=tuple(k for k in COUNTED if k != 'status'))
     print(f'multi-process fuzz: {counts["total_sent"]} messages over {counts["fuzzed_ttis"]} '
-          f'TTIs; metrics rejected {summary["rejected_messages"]}; results equal')
+          f'TTIs, {expected} deliveries, {caused} rejected in the summary, 0 accepted, results '
+          'equal')

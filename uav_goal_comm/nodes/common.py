@@ -20,11 +20,13 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
+from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Header
 
 from uav_goal_comm.core.config import load_scenario
 from uav_goal_comm.core.config import ScenarioError
 
+from . import accounting
 from . import messages
 from . import protocol
 
@@ -35,6 +37,9 @@ EXIT_ABORTED = 1
 
 #: wall-clock period of the handshake/watchdog timers; not a model number
 WATCHDOG_PERIOD_S = 0.05
+#: wall-clock period of the liveness heartbeats during a run (participants on sim/ready, the
+#: clock on /clock); the silence that counts as death is the parameter liveness_timeout_s
+HEARTBEAT_PERIOD_S = 0.25
 
 
 #: executors a node process can spin with (measured in experiments/bench_ros.py)
@@ -48,6 +53,20 @@ def make_executor(name: str, context=None):
         from rclpy.experimental import EventsExecutor
         return EventsExecutor(context=context)
     raise ValueError(f'unknown executor {name!r}; choose one of {list(EXECUTORS)}')
+
+
+class CountingPublisher:
+    """A publisher that counts what it sends: the 'sent' column of the node's ledger."""
+
+    def __init__(self, publisher, counts: dict, key: str):
+        self._publisher, self._counts, self._key = publisher, counts, key
+
+    def publish(self, msg) -> None:
+        self._publisher.publish(msg)
+        self._counts[self._key] += 1
+
+    def __getattr__(self, name):
+        return getattr(self._publisher, name)
 
 
 class StartupError(Exception):
@@ -70,6 +89,7 @@ class SimNode(Node):
         self.exit_code: int | None = None
         self.reason = ''
         self.accounting: dict[str, dict[str, int]] = {}
+        self.sent_counts: dict[str, int] = {}  # publisher topic key -> messages sent
         self._publishers_by_key = {}
         self._subscriptions_by_key = {}
         scenario_file = self.param('scenario_file', '', 'scenario YAML merged over the '
@@ -88,6 +108,10 @@ class SimNode(Node):
         self.start_timeout_s = self.param('start_timeout_s', 60.0, 'wall time to wait for the '
                                           'other nodes to match before giving up, s',
                                           low=0.1, high=3600.0)
+        self.liveness_timeout_s = self.param(
+            'liveness_timeout_s', 3.0, 'during a run, a node silent for this long (wall time) '
+            'counts as dead: the clock aborts naming it, participants stop if the clock is '
+            f'silent; heartbeats every {HEARTBEAT_PERIOD_S} s', low=0.5, high=3600.0)
         try:
             self.scenario = load_scenario(scenario_file or None, list(overrides))
             self.tti_clock = protocol.TtiClock(self.scenario.timing.tti_s,
@@ -118,7 +142,9 @@ class SimNode(Node):
     # endpoints ------------------------------------------------------------------------
 
     def publisher(self, key: str, msg_type, qos=messages.LOCKSTEP_QOS):
-        pub = self.create_publisher(msg_type, protocol.TOPICS[key].name, qos)
+        pub = CountingPublisher(self.create_publisher(msg_type, protocol.TOPICS[key].name, qos),
+                                self.sent_counts, key)
+        self.sent_counts[key] = 0
         self._publishers_by_key[key] = pub
         return pub
 
@@ -160,12 +186,16 @@ class SimNode(Node):
     def rejected_total(self) -> int:
         return sum(a['rejected'] for a in self.accounting.values())
 
+    def ledger(self) -> dict:
+        """This node's counts: {'sent': {key: n}, 'received': {key: {accepted, rejected}}}."""
+        return {'sent': dict(self.sent_counts),
+                'received': {k: dict(a) for k, a in self.accounting.items()}}
+
     def publish_accounting(self, ns: int = 0) -> None:
-        values = {f'{protocol.TOPICS[k].name}.{field}': n for k, a in self.accounting.items()
-                  for field, n in a.items()}
+        values = accounting.ledger_values(self.sent_counts, self.accounting)
         level = DiagnosticStatus.WARN if self.rejected_total() else DiagnosticStatus.OK
         self.diagnostics_pub.publish(messages.diagnostic_array(
-            ns, f'{self.get_name()}: message accounting',
+            ns, f'{self.get_name()}: {accounting.STATUS_NAME}',
             f'{self.rejected_total()} rejected', values, level, hardware_id=self.role))
 
     # ending ---------------------------------------------------------------------------
@@ -193,18 +223,46 @@ class Participant(SimNode):
             overrides.append(Parameter('use_sim_time', value=True))
         super().__init__(node_name, parameter_overrides=overrides, **kwargs)
         self.started = False
+        self.total_ttis: int | None = None  # from the clock's 'running' status
         self.ready_pub = self.publisher('ready', Header, messages.OBSERVER_QOS)
         self.done_pub = self.publisher('done', Header)
         self.subscription('status', DiagnosticArray, self._on_status)
         self._ready_info = protocol.ReadyInfo(self.role, self.get_name(), self.get_namespace(),
                                               self.fingerprint)
-        self._created_s = time.monotonic()
+        self._created_s = self._heartbeat_s = self._clock_heard_s = time.monotonic()
         self._watchdog = self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog,
                                            clock=steady_clock())
+        # the clock's pulse: it republishes /clock every HEARTBEAT_PERIOD_S during a run
+        self.create_subscription(ClockMsg, protocol.TOPICS['clock'].name, self._on_clock_pulse,
+                                 messages.CLOCK_QOS)
+        self._guard_time_source()
+
+    def _guard_time_source(self) -> None:
+        """rclpy's TimeSource raises inside the executor on a /clock message with negative
+        seconds, which kills the process: drop such messages first (and count them)."""
+        sub = getattr(getattr(self, '_time_source', None), '_clock_sub', None)
+        if sub is None:
+            return
+        self.accounting['clock'] = {'accepted': 0, 'rejected': 0}
+        original = sub.callback
+
+        def guarded(msg):
+            if msg.clock.sec < 0:
+                self.reject('clock', f'negative time {msg.clock.sec} s')
+                return
+            self.accept('clock')
+            original(msg)
+        sub.callback = guarded
+
+    def _on_clock_pulse(self, msg) -> None:
+        self._clock_heard_s = time.monotonic()
 
     def done(self, k: int) -> None:
-        self.done_pub.publish(Header(stamp=messages.stamp(self.tti_clock.stamp_ns(k)),
-                                     frame_id=self.role))
+        ns = self.tti_clock.stamp_ns(k)
+        self.done_pub.publish(Header(stamp=messages.stamp(ns), frame_id=self.role))
+        if self.total_ttis is not None and k == self.total_ttis - 1:
+            # every lock-step message of this node is sent and consumed: the final ledger
+            self.publish_accounting(ns)
 
     def _on_watchdog(self) -> None:
         if self.finished.done():
@@ -219,9 +277,17 @@ class Participant(SimNode):
                 self.finish(EXIT_ABORTED, f'gave up after start_timeout_s = '
                             f'{self.start_timeout_s} s; unmatched: {"; ".join(missing)}')
             return
+        now = time.monotonic()
+        if now - self._heartbeat_s >= HEARTBEAT_PERIOD_S:  # 'alive' for the clock
+            self._heartbeat_s = now
+            self.ready_pub.publish(Header(frame_id=protocol.ready_text(self._ready_info)))
         if clock_publishers == 0:  # it was matched when it announced the start
             self.finish(EXIT_ABORTED, 'sim_clock disappeared (no publisher on '
                         f'{protocol.TOPICS["status"].name}); stopping')
+        elif now - self._clock_heard_s > self.liveness_timeout_s:
+            self.finish(EXIT_ABORTED, 'sim_clock silent (no /clock heartbeat) for more than '
+                        f'liveness_timeout_s = {self.liveness_timeout_s} s: killed or hung? '
+                        'stopping')
 
     def _on_status(self, msg: DiagnosticArray) -> None:
         try:
@@ -229,14 +295,29 @@ class Participant(SimNode):
         except IndexError:
             self.reject('status', 'empty DiagnosticArray')
             return
-        self.accept('status')
-        if status.message == 'running':
+        text = status.message
+        if text == 'running':
+            if self.started:  # a replay must not restart anything
+                self.reject('status', 'repeated running status')
+                return
+            try:
+                total = int(messages.diagnostic_values(msg, protocol.CLOCK)['ttis'])
+            except (KeyError, ValueError) as exc:
+                self.reject('status', f'running status without a valid ttis value: {exc}')
+                return
+            self.accept('status')
             self.started = True
+            self.total_ttis = total
+            self._clock_heard_s = time.monotonic()
             self.on_start()
-        elif status.message == 'finished':
+        elif text == 'finished':
+            self.accept('status')
             self.finish(0, f'run finished: {status.values and status.values[0].value}')
-        elif status.message.startswith('aborted'):
-            self.finish(EXIT_ABORTED, f'run {status.message}')
+        elif text.startswith('aborted'):
+            self.accept('status')
+            self.finish(EXIT_ABORTED, f'run {text}')
+        else:
+            self.reject('status', f'unknown status {text[:60]!r}')
 
     def on_start(self) -> None:
         """Hook: the clock announced the start of the run."""

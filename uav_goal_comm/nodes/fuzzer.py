@@ -18,8 +18,9 @@ seeded with (``seed``, k), each on a random input topic and of a random kind:
 - ``type_confusion``: a message of another type on the topic's name (DDS does not match
   it: the fuzzer counts how many readers matched it, expected 0).
 
-/clock also gets random times (``clock`` kind): every timer of the graph runs on the steady
-clock and every stamp comes from the TTI index, so sim time is never trusted.
+/clock also gets random times (``clock`` kind), negative ones included (rclpy's TimeSource
+raises on those; the participants drop them first): every timer of the graph runs on the
+steady clock and every stamp comes from the TTI index, so sim time is never trusted.
 
 What it never sends: a well-formed message for the current TTI from an impostor (e.g. a
 finite pose stamped t_k, a valid 'finished' status, a sim/done of a real role for the open
@@ -57,6 +58,7 @@ from std_msgs.msg import String
 
 from uav_goal_comm.core.actions import ActionSpace
 
+from . import accounting
 from . import messages
 from . import protocol
 from .common import run_node
@@ -71,9 +73,10 @@ INPUT_TOPICS = {
     'uav_pose': PoseStamped, 'target_odom': Odometry, 'bs_command': TwistStamped,
     'channel_command': TwistStamped, 'channel_ack': DiagnosticArray,
     'uav_subsamples': PoseArray, 'target_subsamples': PoseArray,
+    'diagnostics': DiagnosticArray,  # the ledgers the metrics node collects
 }
 #: topics whose legitimate messages the fuzzer records for replays
-REPLAYED = tuple(k for k in INPUT_TOPICS if k != 'ready')
+REPLAYED = tuple(k for k in INPUT_TOPICS if k not in ('ready', 'diagnostics'))
 KINDS = ('malformed', 'stamp', 'replay', 'duplicate', 'type_confusion', 'clock')
 #: legitimate messages kept per topic for replays (the most recent ones)
 REPLAY_MEMORY = 64
@@ -120,6 +123,7 @@ class FuzzerNode(SimNode):
         self.fuzzed_ttis = 0
         self._observed = 0
         self.unmatched_skipped = 0
+        self.negative_clock = 0  # /clock messages with a negative time (rclpy chokes)
         self.pubs = {}
         self.confused = {}
         self._types_context = None
@@ -254,10 +258,11 @@ class FuzzerNode(SimNode):
             elif kind == 'type_confusion':
                 self._confuse(rng)
             elif kind == 'clock':
-                sec = int(rng.integers(0, 2 ** 31))
+                sec = int(rng.integers(-2 ** 31, 2 ** 31))
                 self.clock_pub.publish(Clock(clock=Time(sec=sec, nanosec=int(
                     rng.integers(0, 10 ** 9)))))
                 self.sent['clock']['clock'] += 1
+                self.negative_clock += sec < 0
             else:
                 ns = self._bad_stamp(k, rng) if kind == 'stamp' else self.tti_clock.stamp_ns(k)
                 msg = self._message(key, ns, rng, malformed=kind == 'malformed')
@@ -337,6 +342,8 @@ class FuzzerNode(SimNode):
                 msg.status = []
             return msg
         # without ``malformed`` the content is valid: only the stamp makes it wrong
+        if key == 'diagnostics':  # a ledger of a real role with values that do not parse
+            return self._bad_ledger(ns, rng)
         if key == 'uav_pose':
             return messages.pose_stamped(ns, self._vector(rng, malformed))
         if key == 'target_odom':
@@ -387,6 +394,20 @@ class FuzzerNode(SimNode):
             decode_time_s = math.nan
         return messages.twist_stamped(ns, [0.0, 0.0, 0.0], decode_time_s)
 
+    def _bad_ledger(self, ns: int, rng) -> DiagnosticArray:
+        roles = [r for r in (protocol.CLOCK,) + protocol.PARTICIPANTS if r != 'metrics']
+        role = roles[int(rng.integers(len(roles)))] if rng.random() < 0.8 else 'intruder'
+        values = {'uav/pose.sent': 3}
+        choice = int(rng.integers(3))
+        if choice == 0:
+            values = {'uav/pose.sent': -1}
+        elif choice == 1:
+            values = {'no/such/topic.accepted': 1}
+        else:
+            values = {'uav/pose.sent': 'many'}
+        return messages.diagnostic_array(ns, f'{role}: {accounting.STATUS_NAME}', '', values,
+                                         hardware_id=role)
+
     def _bad_ack(self, ns: int, rng) -> DiagnosticArray:
         msg = messages.ack_message(ns, 0.5 * self.tti_s, [False, True], 2)
         values = msg.status[0].values
@@ -418,7 +439,8 @@ class FuzzerNode(SimNode):
                 'total_sent': self.total_sent(),
                 'sent': {key: dict(c) for key, c in sorted(self.sent.items())},
                 'type_confusion_matched': self.type_confusion_matched,
-                'skipped_unmatched': self.unmatched_skipped}
+                'skipped_unmatched': self.unmatched_skipped,
+                'negative_clock': self.negative_clock}
 
     def finish(self, exit_code: int, reason: str = '') -> None:
         if self.finished.done():

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
@@ -23,11 +24,19 @@ from uav_goal_comm.core.reward import distance_value
 from uav_goal_comm.core.reward import success_probability
 from uav_goal_comm.experiments.evaluate_cli import DEFAULT_THRESHOLDS_M
 
+from . import accounting
 from . import messages
 from . import protocol
+from .common import EXIT_ABORTED
 from .common import Participant
 from .common import run_node
 from .common import StartupError
+from .common import steady_clock
+from .common import WATCHDOG_PERIOD_S
+
+#: wall time to wait, once the run has finished, for the other nodes' final ledgers (they are
+#: sent before the last sim/done, on another topic, so they are normally here already)
+LEDGER_WAIT_S = 5.0
 
 
 class MetricsNode(Participant):
@@ -53,7 +62,9 @@ class MetricsNode(Participant):
         if self.output_dir is not None:
             try:
                 self.output_dir.mkdir(parents=True, exist_ok=True)
-                self._ttis_file = open(self.output_dir / 'ttis.jsonl', 'w', encoding='utf-8')
+                # line-buffered: a killed node leaves every TTI it closed on disk
+                self._ttis_file = open(self.output_dir / 'ttis.jsonl', 'w', encoding='utf-8',
+                                       buffering=1)
             except OSError as exc:
                 raise StartupError(f'cannot write to output_dir {output_dir!r}: {exc}') from None
         self.tti_pub = self.publisher('metrics_tti', DiagnosticArray, messages.OBSERVER_QOS)
@@ -62,6 +73,10 @@ class MetricsNode(Participant):
         self.subscription('uav_subsamples', PoseArray, self._on_uav)
         self.subscription('target_subsamples', PoseArray, self._on_target)
         self.subscription('channel_ack', DiagnosticArray, self._on_ack)
+        self.subscription('diagnostics', DiagnosticArray, self._on_diagnostics,
+                          messages.OBSERVER_QOS)
+        self.ledgers: dict[str, dict] = {}  # role -> the latest ledger it published
+        self._finishing = None  # (exit code, reason, deadline) while waiting for ledgers
         self.inbox = protocol.Inbox(('uav_subsamples', 'target_subsamples', 'channel_ack'))
         self._expect(0)
         #: every TTI's record (what ttis.jsonl holds), for tests and the summary
@@ -107,6 +122,24 @@ class MetricsNode(Participant):
     def _on_ack(self, msg: DiagnosticArray) -> None:
         self._take('channel_ack', msg.header,
                    lambda: messages.parse_ack(msg, self.scenario.k_cap))
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        roles = (protocol.CLOCK,) + protocol.PARTICIPANTS
+        for status in msg.status:
+            if not status.name.endswith(accounting.STATUS_NAME):
+                continue  # other diagnostics are not this node's business
+            if status.hardware_id == self.role:
+                continue  # its own ledger, heard back
+            if status.hardware_id not in roles:
+                self.reject('diagnostics', f'ledger from unknown role {status.hardware_id!r}')
+                continue
+            try:
+                ledger = accounting.parse_ledger({kv.key: kv.value for kv in status.values})
+            except ValueError as exc:
+                self.reject('diagnostics', str(exc))
+                continue
+            self.accept('diagnostics')
+            self.ledgers[status.hardware_id] = ledger
 
     def _close(self, k: int) -> None:
         episode, n = self.tti_clock.split(k)
@@ -164,23 +197,50 @@ class MetricsNode(Participant):
             mean_reward=float(np.mean(self._episode_rewards)) if episodes else float('nan'),
             transmissions_per_tti=self._transmissions / ttis, decode_rate=self._decoded / ttis)
 
+    def _missing_ledgers(self) -> list[str]:
+        return [r for r in (protocol.CLOCK,) + protocol.PARTICIPANTS
+                if r != self.role and r not in self.ledgers]
+
     def finish(self, exit_code: int, reason: str = '') -> None:
-        if self.finished.done():
+        if self.finished.done() or self._finishing is not None:
             return
+        if exit_code == 0 and self._missing_ledgers():
+            # the run is over; the other nodes' final ledgers may still be on their way
+            self._finishing = (exit_code, reason, time.monotonic() + LEDGER_WAIT_S)
+            self.create_timer(WATCHDOG_PERIOD_S, self._await_ledgers, clock=steady_clock())
+            return
+        self._finish_now(exit_code, reason)
+
+    def _await_ledgers(self) -> None:
+        if self.finished.done() or self._finishing is None:
+            return
+        exit_code, reason, deadline = self._finishing
+        if not self._missing_ledgers() or time.monotonic() > deadline:
+            self._finish_now(exit_code, reason)
+
+    def _finish_now(self, exit_code: int, reason: str) -> None:
+        ledgers = dict(self.ledgers) | {self.role: self.ledger()}
+        audit = accounting.audit(ledgers)
+        failure = accounting.audit_problems(audit) if exit_code == 0 else [reason]
+        if failure and exit_code == 0:
+            exit_code, reason = EXIT_ABORTED, 'run failed its message accounting: ' + \
+                '; '.join(failure)
+        base = self.result().as_dict() if self.episode_success else {
+            'policy': self.run_label or 'ros', 'episodes': 0, 'seed': self.scenario.seed}
+        self.summary = base | {
+            'ttis': len(self.records), 'complete': exit_code == 0, 'failed': bool(failure),
+            'failure': failure, 'messages_lost': audit['lost'],
+            'rejected_messages': audit['rejected'], 'accounting': ledgers, 'audit': audit,
+            'scenario': self.scenario.to_dict(), 'scenario_fingerprint': self.fingerprint}
         if self.episode_success:
-            self.summary = self.result().as_dict() | {
-                'ttis': len(self.records), 'complete': exit_code == 0,
-                'rejected_messages': self.rejected_total(), 'accounting': self.accounting,
-                'scenario': self.scenario.to_dict(), 'scenario_fingerprint': self.fingerprint}
             lines = [f'{t:.2f} m: {m:.4f} +- {ci:.4f}' for t, m, ci in zip(
                 self.thresholds_m, self.summary['success_mean'], self.summary['success_ci95'])]
             self.get_logger().info(f'tracking success over {len(self.episode_success)} '
                                    'episodes: ' + '; '.join(lines))
         if self._ttis_file is not None:
             self._ttis_file.close()
-            if self.summary is not None:
-                path = self.output_dir / 'summary.json'
-                path.write_text(json.dumps(self.summary, indent=2) + '\n', encoding='utf-8')
+            path = self.output_dir / 'summary.json'
+            path.write_text(json.dumps(self.summary, indent=2) + '\n', encoding='utf-8')
         super().finish(exit_code, reason)
 
 

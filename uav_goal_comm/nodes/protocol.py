@@ -77,7 +77,9 @@ TOPICS = {
     'metrics_episode': Topic('metrics/episode', 'diagnostic_msgs/msg/DiagnosticArray',
                              ('metrics',), (), 'per-episode and running success'),
     'diagnostics': Topic('diagnostics', 'diagnostic_msgs/msg/DiagnosticArray',
-                         (CLOCK,) + PARTICIPANTS, (), 'message accounting per node'),
+                         (CLOCK,) + PARTICIPANTS, ('metrics',),
+                         'message accounting per node (metrics puts every ledger in the '
+                         'summary)'),
 }
 
 

@@ -9,6 +9,8 @@ TTI k. A participant that vanishes from the graph, or a run that makes no progre
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -20,6 +22,7 @@ from std_msgs.msg import Header
 from . import messages
 from . import protocol
 from .common import EXIT_ABORTED
+from .common import HEARTBEAT_PERIOD_S
 from .common import run_node
 from .common import SimNode
 from .common import steady_clock
@@ -38,6 +41,9 @@ class SimClockNode(SimNode):
                                    'timing.episode_ttis TTIs', low=1, high=10 ** 9)
         self.stall_timeout_s = self.param('stall_timeout_s', 10.0, 'abort when no TTI closes '
                                           'for this long (wall time), s', low=0.1, high=3600.0)
+        output_dir = self.param('output_dir', '', "if the metrics node dies, write the "
+                                "partial summary.json here ('' = nowhere)", read_only=True)
+        self.output_dir = Path(output_dir) if output_dir else None
         self.total_ttis = self.episodes * self.scenario.timing.episode_ttis
         self.clock_pub = self.create_publisher(Clock, protocol.TOPICS['clock'].name,
                                                messages.CLOCK_QOS)
@@ -52,18 +58,27 @@ class SimClockNode(SimNode):
         self.started_wall_s: float | None = None
         self.finished_wall_s: float | None = None
         self._created_s = self._progress_s = self._presence_s = time.monotonic()
+        self._pulse_s = self._created_s
+        self.last_heard: dict[str, float] = {}  # role -> wall time of its last heartbeat
         self._done_topic = self.resolve_topic_name(protocol.TOPICS['done'].name)
         self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog, clock=steady_clock())
 
     # start ----------------------------------------------------------------------------
 
     def _on_ready(self, msg: Header) -> None:
-        if self.started:
-            return  # repeats until the participant sees the start: not an error
         try:
             info = protocol.parse_ready(msg.frame_id)
         except ValueError as exc:
             self.reject('ready', str(exc))
+            return
+        if self.started:  # a heartbeat: only from the node that joined under this role
+            joined = self.ready[info.role]
+            if info._replace(waiting='') != joined._replace(waiting=''):
+                self.reject('ready', f'heartbeat {info} does not match the {info.role} '
+                            f'that joined the run ({joined.namespace}/{joined.node_name})')
+                return
+            self.accept('ready')
+            self.last_heard[info.role] = time.monotonic()
             return
         self.accept('ready')
         if info.fingerprint != self.fingerprint:
@@ -78,6 +93,7 @@ class SimClockNode(SimNode):
         self.started_wall_s = time.monotonic()
         self.get_logger().info(f'all participants matched; running {self.episodes} episodes '
                                f'x {self.scenario.timing.episode_ttis} TTIs')
+        self.last_heard = {role: self.started_wall_s for role in protocol.PARTICIPANTS}
         self.status_pub.publish(self._status('running', {'ttis': self.total_ttis}))
         self._open(0)
 
@@ -91,6 +107,7 @@ class SimClockNode(SimNode):
         # time advances first, then the TTI opens: a node usually sees /clock = t_k before
         # sim/open (not guaranteed across topics; no node relies on it, stamps come from k).
         # Publishing sim/open first measured no faster across processes.
+        self._pulse_s = self._progress_s
         self.clock_pub.publish(Clock(clock=messages.stamp(ns)))
         self.open_pub.publish(messages.header(ns, frame_id=''))
 
@@ -122,19 +139,44 @@ class SimClockNode(SimNode):
         self.finished_wall_s = time.monotonic()
         ns = self.tti_clock.stamp_ns(self.total_ttis)
         self.clock_pub.publish(Clock(clock=messages.stamp(ns)))
+        self.publish_accounting(self.tti_clock.stamp_ns(self.total_ttis - 1))  # final ledger
         self.status_pub.publish(self._status('finished', {'ttis': self.total_ttis}))
         # the participants stop on this message: make sure it reached them before we go
         self.status_pub.wait_for_all_acked(Duration(seconds=2.0))
         self.finish(0, f'finished {self.total_ttis} TTIs in '
                     f'{self.finished_wall_s - self.started_wall_s:.3f} s wall time')
 
-    def abort(self, reason: str) -> None:
+    def abort(self, reason: str, gone=()) -> None:
+        """End the run with ``reason``; ``gone``: roles known dead or hung (if metrics is
+        one of them, this node writes the partial summary in its place)."""
         if self.finished.done():
             return
+        if 'metrics' in gone and self.output_dir is not None:
+            self._write_partial_summary(reason)
         self.status_pub.publish(self._status(f'aborted: {reason}', {},
                                              DiagnosticStatus.ERROR))
         self.status_pub.wait_for_all_acked(Duration(seconds=1.0))
         self.finish(EXIT_ABORTED, f'aborted: {reason}')
+
+    def _write_partial_summary(self, reason: str) -> None:
+        records = self.output_dir / 'ttis.jsonl'
+        try:
+            recorded = sum(1 for line in records.open(encoding='utf-8') if line.endswith('\n'))
+        except OSError:
+            recorded = 0
+        summary = {
+            'complete': False, 'failed': True, 'written_by': self.role,
+            'failure': [f'aborted: {reason}'], 'ttis_planned': self.total_ttis,
+            'ttis_closed': max(self.k, 0), 'ttis_recorded': recorded,
+            'records': str(records), 'accounting': {self.role: self.ledger()},
+            'seed': self.scenario.seed, 'scenario': self.scenario.to_dict(),
+            'scenario_fingerprint': self.fingerprint}
+        try:
+            self.output_dir.mkdir(parents=True, exist_ok=True)
+            (self.output_dir / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n',
+                                                          encoding='utf-8')
+        except OSError as exc:
+            self.get_logger().error(f'cannot write the partial summary: {exc}')
 
     def _status(self, message: str, values: dict, level=DiagnosticStatus.OK) -> DiagnosticArray:
         return messages.diagnostic_array(self.tti_clock.stamp_ns(max(self.k, 0)), 'sim_clock',
@@ -158,10 +200,21 @@ class SimClockNode(SimNode):
                            f'matches: {waiting or "none"}; clock endpoints unmatched: '
                            f'{unmatched or "none"}')
             return
+        if now - self._pulse_s >= HEARTBEAT_PERIOD_S:  # the participants' sign of life
+            self._pulse_s = now
+            self.clock_pub.publish(Clock(clock=messages.stamp(self.tti_clock.stamp_ns(self.k))))
+        silent = [r for r, t in self.last_heard.items() if now - t > self.liveness_timeout_s]
+        if silent:
+            names = [f'{r} ({self.ready[r].namespace.rstrip("/")}/{self.ready[r].node_name})'
+                     for r in silent]
+            self.abort(f'participant(s) silent for more than liveness_timeout_s = '
+                       f'{self.liveness_timeout_s} s during TTI {self.k} (killed or hung?): '
+                       f'{names}', gone=silent)
+            return
         if now - self._progress_s > self.stall_timeout_s:
             waiting = [r for r in protocol.PARTICIPANTS if r not in self.done_roles]
             self.abort(f'TTI {self.k} did not close within stall_timeout_s = '
-                       f'{self.stall_timeout_s} s; no sim/done from {waiting}')
+                       f'{self.stall_timeout_s} s; no sim/done from {waiting}', gone=waiting)
             return
         if now - self._presence_s > PRESENCE_CHECK_PERIOD_S:
             self._presence_s = now
@@ -171,7 +224,8 @@ class SimClockNode(SimNode):
                     for info in self.ready.values()
                     if (info.namespace, info.node_name) not in present]
             if gone:
-                self.abort(f'participant(s) disappeared during TTI {self.k}: {gone}')
+                self.abort(f'participant(s) disappeared during TTI {self.k}: {gone}',
+                           gone=[g.split(' ')[0] for g in gone])
 
 
 def main(args=None) -> int:
