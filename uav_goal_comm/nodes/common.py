@@ -214,7 +214,9 @@ class SimNode(Node):
 
 class Participant(SimNode):
     """A node the clock waits for: it announces itself on sim/ready once all its endpoints
-    have matched, reports sim/done for every TTI it has consumed, and stops on sim/status."""
+    have matched (and keeps sending it as a heartbeat during the run), reports sim/done for
+    every TTI it has consumed (with its final ledger after the last), and stops on
+    sim/status or when the clock falls silent."""
 
     def __init__(self, node_name: str | None = None, **kwargs):
         overrides = list(kwargs.pop('parameter_overrides', None) or [])

@@ -3,8 +3,12 @@
 It waits until the five participants have announced (sim/ready) that all their endpoints
 have matched and that they built the same scenario, then opens TTI 0. It opens TTI k + 1
 (and advances /clock to t_{k+1}) only when every participant has reported sim/done for
-TTI k. A participant that vanishes from the graph, or a run that makes no progress for
-``stall_timeout_s``, aborts the run with a message naming the participants concerned.
+TTI k. A participant that vanishes from the graph or falls silent (no sim/ready heartbeat
+for ``liveness_timeout_s``: killed, even by SIGKILL, or hung), or a run that makes no
+progress for ``stall_timeout_s``, aborts the run with a message naming the participants
+concerned. During the run it republishes /clock every HEARTBEAT_PERIOD_S as its own sign
+of life, and if the metrics node is the one that died it writes the partial summary.json
+(``output_dir``) in its place.
 """
 
 from __future__ import annotations

@@ -17,7 +17,10 @@ def format_summary(summary: dict) -> str:
         lines.append(f'{t:9.2f}  {m:10.4f}  +-{ci:6.4f}')
     lines.append(f'transmissions per TTI {summary["transmissions_per_tti"]:.3f}, decoded TTIs '
                  f'{summary["decode_rate"]:.4f}, mean reward {summary["mean_reward"]:.4f}, '
-                 f'rejected messages {summary["rejected_messages"]}')
+                 f'rejected messages {summary["rejected_messages"]}, lost inside the emulation '
+                 f'{summary.get("messages_lost", "?")}')
+    if summary.get('failed') or not summary.get('complete', True):
+        lines.append('INCOMPLETE, FAILED: ' + '; '.join(summary.get('failure') or ['?']))
     return '\n'.join(lines)
 
 
