@@ -200,3 +200,43 @@ def test_gymnasium_env_passes_the_checker_and_is_seeded():
     assert trace[0] == trace[1]
     with pytest.raises(ValueError, match='not in Discrete'):
         env.unwrapped.step(810)
+
+
+def test_velocity_oracle_respects_an_asymmetric_action_set():
+    scenario = load_scenario(overrides={'actions.vx_mps': [-500.0, 0.0, 2000.0]})
+    env = BatchEnv(scenario, 64)
+    env.reset()
+    oracle = VelocityOracle(scenario)
+    for _ in range(20):
+        obs, _, _, _ = env.step(*oracle.act(env.observe()))
+        action = oracle.act(obs)
+        assert action.velocity_mps[:, 0].min() >= -500.0
+        assert action.velocity_mps[:, 0].max() <= 2000.0
+    with pytest.raises(ValueError, match='k_max=11 is not in the action set'):
+        VelocityOracle(scenario, k_max=11)
+
+
+def test_evaluation_counts_only_the_requested_episodes():
+    """A partial last batch is simulated whole but only its first rows are counted."""
+    scenario = load_scenario(overrides={'timing.episode_ttis': 10})
+    policy = PController(scenario)
+    three = evaluate_policy(policy, scenario, episodes=3, batch_size=2)
+    four = evaluate_policy(policy, scenario, episodes=4, batch_size=2)
+    np.testing.assert_array_equal(three.success, four.success[:3])
+    # the decode rate by hand over episodes 0, 1 (batch 1) and 2 (row 0 of batch 2)
+    env = BatchEnv(scenario, 2)
+    decoded = 0
+    for rows in (2, 1):
+        obs = env.reset()
+        for _ in range(10):
+            obs, _, _, info = env.step(*policy.act(obs))
+            decoded += int(info.channel.repetition.decoded[:rows].sum())
+    assert three.decode_rate == decoded / 30
+
+
+def test_reward_threshold_of_the_evaluation_can_differ_from_the_scenario():
+    scenario = load_scenario(overrides={'timing.episode_ttis': 10})
+    loose = evaluate_policy(PController(scenario), scenario, 20, distance_threshold_m=50.0)
+    assert loose.mean_reward == 1.0   # every end-of-TTI distance is far below 50 m
+    strict = evaluate_policy(PController(scenario), scenario, 20)
+    assert strict.mean_reward < 1.0

@@ -60,9 +60,10 @@ class ActionSpace:
             out[:, axis] = _nearest(values, velocity_mps[:, axis])
         return out
 
-    def max_speed_mps(self) -> np.ndarray:
-        """(3,) largest |v| per axis."""
-        return np.array([np.abs(v).max() for v in (self.vx_mps, self.vy_mps, self.vz_mps)])
+    def velocity_bounds_mps(self) -> tuple[np.ndarray, np.ndarray]:
+        """((3,) lowest, (3,) highest) allowed velocity per axis."""
+        axes = (self.vx_mps, self.vy_mps, self.vz_mps)
+        return np.array([v.min() for v in axes]), np.array([v.max() for v in axes])
 
 
 def _nearest(values: np.ndarray, x: np.ndarray) -> np.ndarray:

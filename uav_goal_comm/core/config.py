@@ -244,8 +244,8 @@ def scenario_from_dict(data: Any, source: str = 'scenario') -> Scenario:
     if t.repetition_interval_s * (scenario.k_cap - 1) >= t.tti_s:
         raise ScenarioError(
             f'{source}: actions.k_max allows {scenario.k_cap} repetitions but '
-            f'{scenario.k_cap} x timing.repetition_interval_s = '
-            f'{scenario.k_cap * t.repetition_interval_s!r} s do not start within one TTI of '
+            f'the last starts at ({scenario.k_cap} - 1) x timing.repetition_interval_s = '
+            f'{(scenario.k_cap - 1) * t.repetition_interval_s!r} s, not within one TTI of '
             f'{t.tti_s!r} s; allowed: (max(k_max) - 1) * T_rep < T')
     for axis in ('vx_mps', 'vy_mps', 'vz_mps', 'k_max'):
         values = getattr(scenario.actions, axis)

@@ -54,11 +54,15 @@ class EvaluationResult:
 
 def evaluate_policy(policy, scenario: Scenario, episodes: int = 1000,
                     thresholds_m: Sequence[float] | None = None, batch_size: int = 1000,
-                    seed: int | None = None) -> EvaluationResult:
+                    seed: int | None = None,
+                    distance_threshold_m: float | None = None) -> EvaluationResult:
     """Run ``episodes`` episodes of ``policy`` (anything with ``act(observation)``).
 
-    Episodes run ``batch_size`` at a time; the success probability of Eq. 12 is computed
-    for every threshold in ``thresholds_m`` (default: the scenario's d_th).
+    Episodes run ``batch_size`` at a time (``batch_size=1`` draws exactly what a ROS run of
+    the same seed draws); the success probability of Eq. 12 is computed for every threshold
+    in ``thresholds_m`` (default: the scenario's d_th). ``distance_threshold_m`` is the d_th
+    of the reward V(d) (default: the scenario's). When ``episodes`` is not a multiple of
+    ``batch_size`` the last batch's surplus episodes are simulated but not counted.
     """
     if episodes < 1:
         raise ValueError(f'episodes must be >= 1, got {episodes}')
@@ -66,7 +70,7 @@ def evaluate_policy(policy, scenario: Scenario, episodes: int = 1000,
                                           else [scenario.task.distance_threshold_m]))
     seed = scenario.seed if seed is None else seed
     batch = min(batch_size, episodes)
-    env = BatchEnv(scenario, batch, seed=seed)
+    env = BatchEnv(scenario, batch, seed=seed, distance_threshold_m=distance_threshold_m)
     N, L = scenario.timing.episode_ttis, scenario.timing.subsamples_per_tti
     results, rewards, transmissions, decoded = [], [], 0.0, 0.0
     done_episodes = 0
@@ -74,6 +78,7 @@ def evaluate_policy(policy, scenario: Scenario, episodes: int = 1000,
         observation = env.reset()
         if hasattr(policy, 'reset'):
             policy.reset(batch)
+        take = min(batch, episodes - done_episodes)  # rows of this batch that are counted
         distances = np.empty((batch, N, L))
         reward_sum = np.zeros(batch)
         for n in range(N):
@@ -82,13 +87,12 @@ def evaluate_policy(policy, scenario: Scenario, episodes: int = 1000,
             observation = step.observation
             distances[:, n, :] = step.info.distances_m
             reward_sum += step.reward
-            transmissions += step.info.channel.repetition.transmissions.sum()
-            decoded += step.info.channel.repetition.decoded.sum()
-        take = min(batch, episodes - done_episodes)
+            transmissions += step.info.channel.repetition.transmissions[:take].sum()
+            decoded += step.info.channel.repetition.decoded[:take].sum()
         results.append(success_probability(distances[:take], thresholds))
         rewards.append(reward_sum[:take] / N)
         done_episodes += take
-    total_ttis = N * batch * len(results)
+    total_ttis = N * episodes
     return EvaluationResult(
         policy=getattr(policy, 'name', type(policy).__name__), thresholds_m=thresholds,
         episodes=episodes, seed=seed, success=np.concatenate(results, axis=0),

@@ -61,8 +61,9 @@ class VelocityOracle(Policy):
     """Upper reference, not a realizable policy: knows the target's true velocity.
 
     Commands the target's velocity for the coming TTI plus the velocity that closes the
-    whole gap in one TTI, clipped per axis to the action set's speed limit (not quantized),
-    with the largest K^max. It still suffers every channel loss and decode delay.
+    whole gap in one TTI, clipped per axis to the action set's range (not quantized), with
+    the largest K^max (or a given one from the set). It still suffers every channel loss and
+    decode delay.
     """
 
     name = 'velocity_oracle'
@@ -70,13 +71,16 @@ class VelocityOracle(Policy):
 
     def __init__(self, scenario: Scenario, k_max: int | None = None):
         self.action_space = ActionSpace(scenario.actions)
-        self.limit_mps = self.action_space.max_speed_mps()
+        self.low_mps, self.high_mps = self.action_space.velocity_bounds_mps()
         self.k_max = scenario.k_cap if k_max is None else int(k_max)
+        if self.k_max not in self.action_space.k_max_values:
+            raise ValueError(f'velocity oracle k_max={self.k_max} is not in the action set '
+                             f'{self.action_space.k_max_values.tolist()}')
         self.tti_s = scenario.timing.tti_s
 
     def act(self, observation: Observation) -> Action:
         raw = observation.relative_position_m / self.tti_s + observation.target_velocity_mps
-        velocity = np.clip(raw, -self.limit_mps, self.limit_mps)
+        velocity = np.clip(raw, self.low_mps, self.high_mps)
         return Action(velocity, np.full(velocity.shape[0], self.k_max, dtype=np.int64))
 
 

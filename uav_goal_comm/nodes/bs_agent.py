@@ -45,11 +45,8 @@ class BsAgentNode(Participant):
         except (PolicyError, ValueError) as exc:
             raise StartupError(str(exc)) from None
         self.get_logger().info(f'policy {getattr(self.policy, "name", self.policy_name)}')
-        space = ActionSpace(self.scenario.actions)
-        self.velocity_low_mps = np.array([v.min() for v in (space.vx_mps, space.vy_mps,
-                                                             space.vz_mps)])
-        self.velocity_high_mps = np.array([v.max() for v in (space.vx_mps, space.vy_mps,
-                                                              space.vz_mps)])
+        self.velocity_low_mps, self.velocity_high_mps = ActionSpace(
+            self.scenario.actions).velocity_bounds_mps()
         self.command_pub = self.publisher('bs_command', TwistStamped)
         self.subscription('uav_pose', PoseStamped, self._on_uav_pose)
         self.subscription('target_odom', Odometry, self._on_target_odom)

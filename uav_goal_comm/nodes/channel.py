@@ -30,11 +30,8 @@ class ChannelNode(Participant):
     def __init__(self, node_name: str | None = None, **kwargs):
         super().__init__(node_name, **kwargs)
         self.channel = DownlinkChannel(self.scenario, stream(self.scenario.seed, 'channel'))
-        space = ActionSpace(self.scenario.actions)
-        self.velocity_low_mps = np.array([v.min() for v in (space.vx_mps, space.vy_mps,
-                                                             space.vz_mps)])
-        self.velocity_high_mps = np.array([v.max() for v in (space.vx_mps, space.vy_mps,
-                                                              space.vz_mps)])
+        self.velocity_low_mps, self.velocity_high_mps = ActionSpace(
+            self.scenario.actions).velocity_bounds_mps()
         self.k_cap = self.scenario.k_cap
         self.command_pub = self.publisher('channel_command', TwistStamped)
         self.ack_pub = self.publisher('channel_ack', DiagnosticArray)
