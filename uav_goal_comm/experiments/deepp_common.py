@@ -53,20 +53,6 @@ def ratio(a: float, b: float) -> float:
 
 
 def dqn_policy(scenario, checkpoint=None):
-    """DeepP from ``checkpoint`` (default: the shipped one) acting in ``scenario``.
-
-    A K_max = 1 agent (its action set a subset of the scenario's) is accepted: it acts with
-    its own restricted set, which the scenario's env allows.
-    """
-    from uav_goal_comm.rl.checkpoint import action_set_of
-    from uav_goal_comm.rl.checkpoint import load_checkpoint
-    from uav_goal_comm.rl.policy import DEFAULT_CHECKPOINT
-    from uav_goal_comm.rl.policy import DQNPolicy
-    path = DEFAULT_CHECKPOINT if checkpoint is None else checkpoint
-    _, payload = load_checkpoint(path)
-    stored, wanted = payload['action_set'], action_set_of(scenario)
-    if stored != wanted and all(stored[k] == wanted[k] for k in ('vx_mps', 'vy_mps', 'vz_mps')) \
-            and set(stored['k_max']) <= set(wanted['k_max']):
-        scenario = scenario.with_overrides({'actions.k_max': stored['k_max']})
-    name = 'deepp_kmax1' if stored['k_max'] == [1] else 'deepp'
-    return DQNPolicy.from_checkpoint(path, scenario=scenario, name=name)
+    """See :func:`uav_goal_comm.rl.policy.policy_for_scenario`."""
+    from uav_goal_comm.rl.policy import policy_for_scenario
+    return policy_for_scenario(scenario, checkpoint)

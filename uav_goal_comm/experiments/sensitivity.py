@@ -16,6 +16,7 @@ import time
 from uav_goal_comm.cli import add_scenario_arguments
 from uav_goal_comm.cli import scenario_from_args
 from uav_goal_comm.core.config import parse_yaml
+from uav_goal_comm.core.config import ScenarioError
 from uav_goal_comm.experiments.deepp_common import add_dqn_arguments
 from uav_goal_comm.experiments.deepp_common import command_line
 from uav_goal_comm.experiments.deepp_common import DEFAULT_TRAIN_SEED
@@ -48,10 +49,16 @@ def run(args: argparse.Namespace) -> int:
     rows = []
     print(f'sensitivity of the d_th = {args.d_th:g} m ratios to {args.key}; {args.episodes} '
           f'episodes, preset {args.preset}, features {config.features}')
+    # every value is parsed and validated before any agent is trained
+    scenarios = []
     for text in args.values:
-        value = parse_yaml(text)
-        scenario = base.with_overrides({args.key: value,
-                                        'task.distance_threshold_m': args.d_th})
+        try:
+            value = parse_yaml(text)
+        except Exception as exc:  # noqa: BLE001 -- any parse failure is a bad --values item
+            raise ScenarioError(f'--values item {text!r} is not valid YAML: {exc}') from None
+        scenarios.append((text, value, base.with_overrides(
+            {args.key: value, 'task.distance_threshold_m': args.d_th})))
+    for text, value, scenario in scenarios:
         slug = str(text).replace('/', '_')
         curves, _ = compute_curves(scenario, config, (args.d_th,), 'shared', args.train_seed,
                                    args.episodes, args.out_dir / args.key / slug,

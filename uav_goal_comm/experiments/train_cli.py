@@ -38,6 +38,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_dqn_arguments(parser)
     add_scenario_arguments(parser)
     parser.set_defaults(seed=None)
+    for action in parser._actions:  # here --seed seeds the training, not the scenario
+        if action.dest == 'seed':
+            action.help = (f'training seed (default {DEFAULT_TRAIN_SEED}); the scenario seed '
+                           'stays the evaluation seed')
 
 
 def run(args: argparse.Namespace) -> int:

@@ -32,13 +32,14 @@ def _load_dqn(scenario, checkpoint: str):
     try:
         import torch
 
-        from uav_goal_comm.rl.policy import DQNPolicy
+        from uav_goal_comm.rl.policy import policy_for_scenario
     except ImportError as exc:
         raise PolicyError(f'policy dqn needs uav_goal_comm.rl (torch): {exc}') from None
     # one small forward pass per TTI: a thread pool costs ~20x more than it saves (measured)
     torch.set_num_threads(1)
     try:
-        return DQNPolicy.from_checkpoint(checkpoint or None, scenario=scenario)
+        # the same loader as `uav-goal-comm evaluate --policy dqn` (accepts a K_max = 1 agent)
+        return policy_for_scenario(scenario, checkpoint or None)
     except FileNotFoundError as exc:
         raise PolicyError(f'DQN checkpoint not found: {exc}') from None
     except Exception as exc:  # torch/pickle raise many types for a corrupt file

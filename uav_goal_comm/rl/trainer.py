@@ -187,7 +187,7 @@ def _train(scenario, config, seed, d_th, eval_seed, log_csv, progress, on_log):
                         policy = DQNPolicy(online, spec, scenario)
                         result = evaluate_policy(policy, scenario, config.eval_episodes, [d_th],
                                                  batch_size=config.eval_episodes,
-                                                 seed=eval_seed)
+                                                 seed=eval_seed, distance_threshold_m=d_th)
                         online.train()
                         if config.select_best and result.success_mean[0] > best[0]:
                             best = (float(result.success_mean[0]), updates,
