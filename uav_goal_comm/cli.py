@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as exc:
         print(f'uav-goal-comm: scenario error: {exc}', file=sys.stderr)
         return 2
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, OSError) as exc:  # bad values, unreadable inputs, unwritable outputs
         print(f'uav-goal-comm {args.command}: error: {exc}', file=sys.stderr)
         return 2
 

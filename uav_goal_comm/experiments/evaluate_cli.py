@@ -40,6 +40,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='dqn: checkpoint file (default: the shipped '
                         'uav_goal_comm/data/deepp_default.pt)')
     parser.add_argument('--episodes', type=int, default=1000)
+    parser.add_argument('--batch-size', type=int, default=1000,
+                        help='episodes simulated at once; 1 draws exactly what a ROS run '
+                        '(run_all.sh) with the same seed draws')
     parser.add_argument('--d-th', type=float, nargs='+', default=list(DEFAULT_THRESHOLDS_M),
                         metavar='M', help='distance thresholds d_th in metres')
     parser.add_argument('--json', type=Path, help='also write the result as JSON here')
@@ -53,7 +56,12 @@ def run(args: argparse.Namespace) -> int:
     if any(not np.isfinite(t) or t <= 0 for t in args.d_th):
         raise ValueError(f'--d-th values must be positive and finite, got {args.d_th}')
     policy = POLICIES[args.policy](scenario, args)
-    result = evaluate_policy(policy, scenario, args.episodes, args.d_th)
+    if args.json is not None and args.json.is_dir():
+        raise ValueError(f'--json {args.json} is a directory; give a file path')
+    if args.batch_size < 1:
+        raise ValueError(f'--batch-size must be >= 1, got {args.batch_size}')
+    result = evaluate_policy(policy, scenario, args.episodes, args.d_th,
+                             batch_size=args.batch_size)
     print(f'policy {result.policy}: {result.episodes} episodes, seed {result.seed}, '
           f'environment {scenario.channel.environment}')
     print(f'{"d_th [m]":>9}  {"P(success)":>10}  {"95% CI":>8}')
