@@ -55,7 +55,7 @@ while [[ $# -gt 0 ]]; do
     checkpoint:=*) checkpoint=${1#*:=}; shift ;;
     episodes:=*) episodes=${1#*:=}; shift ;;
     seed:=*) seed=${1#*:=}; shift ;;
-    -h|--help) sed -n '2,24p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,/^set -euo/p' "${BASH_SOURCE[0]}" | sed '$d; s/^# \{0,1\}//'; exit 0 ;;
     *) die "unknown argument '$1' (see --help)" ;;
   esac
 done

@@ -442,6 +442,11 @@ class FuzzerNode(SimNode):
                 'skipped_unmatched': self.unmatched_skipped,
                 'negative_clock': self.negative_clock}
 
+    def publish_accounting(self, ns: int = 0) -> None:
+        """Not on `diagnostics`: the metrics node would count the fuzzer's own ledger as one
+        more rejected message that the fuzz counts do not include (a race at the end of the
+        run). The fuzzer's counts go to ``output_file`` instead."""
+
     def finish(self, exit_code: int, reason: str = '') -> None:
         if self.finished.done():
             return

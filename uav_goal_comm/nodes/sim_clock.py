@@ -218,7 +218,9 @@ class SimClockNode(SimNode):
         if now - self._progress_s > self.stall_timeout_s:
             waiting = [r for r in protocol.PARTICIPANTS if r not in self.done_roles]
             self.abort(f'TTI {self.k} did not close within stall_timeout_s = '
-                       f'{self.stall_timeout_s} s; no sim/done from {waiting}', gone=waiting)
+                       f'{self.stall_timeout_s} s; no sim/done from {waiting}')
+            # not gone=waiting: they are alive (the liveness check above passed), and metrics
+            # writes its own partial summary on the abort; two writers would race
             return
         if now - self._presence_s > PRESENCE_CHECK_PERIOD_S:
             self._presence_s = now
