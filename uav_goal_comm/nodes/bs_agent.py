@@ -60,34 +60,20 @@ class BsAgentNode(Participant):
         self.inbox.expect('target_odom', k)
         self.inbox.expect('channel_ack', None)
 
-    def _take(self, key: str, header, parse) -> int | None:
-        try:
-            k = self.tti_clock.index(messages.stamp_ns(header))
-            value = parse()
-        except ValueError as exc:
-            self.reject(key, str(exc))
-            return None
-        problem = self.inbox.offer(key, k, value)
-        if problem:
-            self.reject(key, problem)
-            return None
-        self.accept(key)
-        return k
-
     def _on_uav_pose(self, msg: PoseStamped) -> None:
-        k = self._take('uav_pose', msg.header,
+        k = self.take('uav_pose', msg.header,
                        lambda: messages.position_of(msg.pose, 'uav/pose'))
         if k is not None and self.inbox.ready('uav_pose', 'target_odom'):
             self._act(k)
 
     def _on_target_odom(self, msg: Odometry) -> None:
-        k = self._take('target_odom', msg.header, lambda: (
+        k = self.take('target_odom', msg.header, lambda: (
             messages.position_of(msg.pose.pose, 'target/odom'), messages.odometry_velocity(msg)))
         if k is not None and self.inbox.ready('uav_pose', 'target_odom'):
             self._act(k)
 
     def _on_ack(self, msg: DiagnosticArray) -> None:
-        k = self._take('channel_ack', msg.header,
+        k = self.take('channel_ack', msg.header,
                        lambda: messages.parse_ack(msg, self.scenario.k_cap))
         if k is None:
             return

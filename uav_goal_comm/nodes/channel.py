@@ -45,18 +45,8 @@ class ChannelNode(Participant):
         self.inbox.expect('bs_command', k)
 
     def _take(self, key: str, header, parse) -> None:
-        try:
-            k = self.tti_clock.index(messages.stamp_ns(header))
-            value = parse()
-        except ValueError as exc:
-            self.reject(key, str(exc))
-            return
-        problem = self.inbox.offer(key, k, value)
-        if problem:
-            self.reject(key, problem)
-            return
-        self.accept(key)
-        if self.inbox.ready():
+        k = self.take(key, header, parse)
+        if k is not None and self.inbox.ready():
             self._transmit(k)
 
     def _on_pose(self, msg: PoseStamped) -> None:

@@ -259,6 +259,23 @@ class Participant(SimNode):
     def _on_clock_pulse(self, msg) -> None:
         self._clock_heard_s = time.monotonic()
 
+    def take(self, key: str, header, parse) -> int | None:
+        """Validate one input message and put it in ``self.inbox``: the TTI k its stamp
+        names, or None after counting and logging why it was rejected. ``parse()`` returns the
+        value to store or raises ValueError."""
+        try:
+            k = self.tti_clock.index(messages.stamp_ns(header))
+            value = parse()
+        except ValueError as exc:
+            self.reject(key, str(exc))
+            return None
+        problem = self.inbox.offer(key, k, value)
+        if problem:
+            self.reject(key, problem)
+            return None
+        self.accept(key)
+        return k
+
     def done(self, k: int) -> None:
         ns = self.tti_clock.stamp_ns(k)
         self.done_pub.publish(Header(stamp=messages.stamp(ns), frame_id=self.role))

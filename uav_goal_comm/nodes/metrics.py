@@ -94,17 +94,9 @@ class MetricsNode(Participant):
             self.inbox.expect(slot, k)
 
     def _take(self, key: str, header, parse) -> None:
-        try:
-            k = self.tti_clock.index(messages.stamp_ns(header))
-            value = parse()
-        except ValueError as exc:
-            self.reject(key, str(exc))
+        k = self.take(key, header, parse)
+        if k is None:
             return
-        problem = self.inbox.offer(key, k, value)
-        if problem:
-            self.reject(key, problem)
-            return
-        self.accept(key)
         if self.inbox.ready():
             # everything of TTI k is consumed: report it first, so that the clock can open
             # TTI k + 1 while this node computes (its callbacks still run one at a time)
