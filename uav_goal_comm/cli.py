@@ -31,14 +31,15 @@ SUBCOMMANDS = {
 }
 
 
-def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
+def add_scenario_arguments(parser: argparse.ArgumentParser,
+                           seed_help: str = "master seed (default: the scenario's)") -> None:
     """The options every sub-command that builds a scenario shares."""
     parser.add_argument('--scenario', metavar='YAML',
                         help='scenario file merged over the default config/scenario.yaml')
     parser.add_argument('--set', dest='overrides', metavar='KEY=VALUE', action='append',
                         default=[], help='override one scenario value, e.g. '
                         '--set channel.environment=urban (repeatable)')
-    parser.add_argument('--seed', type=int, help="master seed (default: the scenario's)")
+    parser.add_argument('--seed', type=int, help=seed_help)
 
 
 def scenario_from_args(args: argparse.Namespace):

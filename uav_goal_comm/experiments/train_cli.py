@@ -36,12 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='episodes of the final evaluation (0: skip)')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
     add_dqn_arguments(parser)
-    add_scenario_arguments(parser)
+    add_scenario_arguments(parser, seed_help=f'training seed (default {DEFAULT_TRAIN_SEED}); '
+                           'the scenario seed stays the evaluation seed')
     parser.set_defaults(seed=None)
-    for action in parser._actions:  # here --seed seeds the training, not the scenario
-        if action.dest == 'seed':
-            action.help = (f'training seed (default {DEFAULT_TRAIN_SEED}); the scenario seed '
-                           'stays the evaluation seed')
 
 
 def run(args: argparse.Namespace) -> int:
