@@ -1,7 +1,7 @@
 """The downlink channel, Eqs. 1-6: LoS probability, path loss, Rayleigh fading, SNR, decoding.
 
 Batch-first: every array has a leading batch dimension B (B = 1 inside a ROS node).
-Model decisions the paper leaves open (README, "Scenario"):
+Model decisions the paper leaves open (docs/scenario.md):
 
 * P_LoS is the Al-Hourani form 1 / (1 + a exp(-b (theta - a))), theta in degrees (the paper's
   Eq. 2 repeats C1, a typo).

@@ -2,7 +2,7 @@
 
 Every number crosses the graph as a float64 message field (or, in DiagnosticArray values,
 as its ``repr``, which converts back to the same float64), so the ROS run and the in-process
-core run see bit-identical inputs. Field meanings are in the README topic table.
+core run see bit-identical inputs. Field meanings are in docs/ros_graph.md (topic table).
 """
 
 from __future__ import annotations

@@ -46,7 +46,8 @@ class Topic(NamedTuple):
     meaning: str
 
 
-#: Every topic of the graph: the single source for the README table and the match checks.
+#: Every topic of the graph: the single source for the match checks and for the topic table
+#: in docs/ros_graph.md.
 TOPICS = {
     'clock': Topic('/clock', 'rosgraph_msgs/msg/Clock', (CLOCK,), (), 'sim time t_k'),
     'open': Topic('sim/open', 'std_msgs/msg/Header', (CLOCK,), ('uav', 'target'),
