@@ -20,6 +20,9 @@ SUBCOMMANDS = {
                  'evaluate a policy: tracking success per d_th with 95% CIs'),
     'bench-env': ('uav_goal_comm.experiments.bench_env',
                   'benchmark the batch env (env-TTIs/s), print and write JSON'),
+    'classical': ('uav_goal_comm.experiments.classical',
+                  'best classical controller (P or predictive) per fixed K_max, gains chosen '
+                  'on a validation seed'),
     'train': ('uav_goal_comm.experiments.train_cli',
               'train a DeepP (DQN) agent on the batch env; save checkpoint + CSV log'),
     'reproduce': ('uav_goal_comm.experiments.reproduce',

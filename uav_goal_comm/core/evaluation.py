@@ -99,3 +99,61 @@ def evaluate_policy(policy, scenario: Scenario, episodes: int = 1000,
         mean_reward=float(np.concatenate(rewards).mean()),
         transmissions_per_tti=float(transmissions / total_ttis),
         decode_rate=float(decoded / total_ttis))
+
+
+@dataclass(frozen=True)
+class PairedDifference:
+    """Success of A minus success of B on the same episodes (same seed, same count)."""
+
+    policy_a: str
+    policy_b: str
+    threshold_m: float
+    episodes: int
+    seed: int
+    mean: float                  #: mean paired difference of per-episode success
+    ci95: float                  #: half-width of its normal-approximation 95% CI
+    success_a: float
+    success_b: float
+    transmissions_a: float       #: transmissions per TTI of A
+    transmissions_b: float
+
+    @property
+    def lower95(self) -> float:
+        return self.mean - self.ci95
+
+    @property
+    def upper95(self) -> float:
+        return self.mean + self.ci95
+
+    def as_dict(self) -> dict:
+        return {'policy_a': self.policy_a, 'policy_b': self.policy_b,
+                'threshold_m': self.threshold_m, 'episodes': self.episodes, 'seed': self.seed,
+                'mean': self.mean, 'ci95': self.ci95, 'lower95': self.lower95,
+                'upper95': self.upper95, 'success_a': self.success_a,
+                'success_b': self.success_b, 'transmissions_a': self.transmissions_a,
+                'transmissions_b': self.transmissions_b}
+
+
+def paired_difference(a: EvaluationResult, b: EvaluationResult,
+                      threshold_m: float | None = None) -> PairedDifference:
+    """A - B per episode at ``threshold_m`` (default: the first threshold of both).
+
+    Valid only for results of the same seed and episode count: every policy then sees the
+    same channel and target draws, so the per-episode differences remove the variance the
+    two share (a much tighter CI than two independent means).
+    """
+    if a.seed != b.seed or a.episodes != b.episodes:
+        raise ValueError(f'a paired difference needs the same episodes: {a.policy} has seed '
+                         f'{a.seed}, {a.episodes} episodes; {b.policy} has seed {b.seed}, '
+                         f'{b.episodes} episodes')
+    t = a.thresholds_m[0] if threshold_m is None else float(threshold_m)
+    if t not in a.thresholds_m or t not in b.thresholds_m:
+        raise ValueError(f'd_th = {t} m was not evaluated for both policies '
+                         f'({a.thresholds_m} vs {b.thresholds_m})')
+    diff = a.success[:, a.thresholds_m.index(t)] - b.success[:, b.thresholds_m.index(t)]
+    ci = (Z_95 * float(diff.std(ddof=1)) / np.sqrt(len(diff)) if len(diff) > 1
+          else float('nan'))
+    return PairedDifference(a.policy, b.policy, t, a.episodes, a.seed, float(diff.mean()), ci,
+                            float(a.success[:, a.thresholds_m.index(t)].mean()),
+                            float(b.success[:, b.thresholds_m.index(t)].mean()),
+                            a.transmissions_per_tti, b.transmissions_per_tti)

@@ -57,6 +57,78 @@ class PController(Policy):
         return Action(velocity, np.full(velocity.shape[0], self.k_max, dtype=np.int64))
 
 
+def target_persistence(scenario: Scenario) -> float:
+    """E[v_n | v_{n-1}] = a v_{n-1}: the persistence a of the scenario's target velocity.
+
+    Gauss-Markov: its ``memory`` a, exactly. Random turns: the speed is constant and with
+    probability p the heading turns by theta ~ U(-m, m), whose mean rotation shrinks a vector
+    by E[cos theta] = sin(m) / m (E[sin theta] = 0), so E[v_n | v_{n-1}] = (1 - p + p sin(m) /
+    m) v_{n-1}: an estimate, because the conditional mean of a turning target is not the best
+    command for a tracker that is scored on distance.
+    """
+    target = scenario.target
+    if target.model == 'gauss_markov':
+        return float(target.gauss_markov.memory)
+    if target.model == 'random_turns':
+        p = float(target.random_turns.turn_probability)
+        m = float(np.radians(target.random_turns.max_turn_deg))
+        shrink = np.sin(m) / m if m > 0 else 1.0
+        return float(1.0 - p + p * shrink)
+    raise ValueError(f'no target persistence for target model {target.model!r}')
+
+
+class PredictiveController(Policy):
+    """P-term plus a feed-forward of the target velocity the BS can measure.
+
+    v = Kp (p^TG_{n-1} - p^U_{n-1}) / T + a (p^TG_{n-1} - p^TG_{n-2}) / T, quantized to the
+    action set, with a fixed K^max. The target displacement over the last TTI comes from two
+    measured target positions (0 at an episode's first TTI: every target model starts at
+    rest or, for random turns, is unknown); a is the target's persistence
+    (:func:`target_persistence`) unless given. No privileged input: the observation's
+    ``target_velocity_mps`` is never read.
+    """
+
+    name = 'predictive'
+
+    def __init__(self, scenario: Scenario, kp: float = 1.0, k_max: int | None = None,
+                 persistence: float | None = None):
+        self.action_space = ActionSpace(scenario.actions)
+        self.kp = float(kp)
+        if not (np.isfinite(self.kp) and self.kp > 0):
+            raise ValueError(f'predictive controller kp must be positive and finite, got {kp!r}')
+        self.k_max = scenario.k_cap if k_max is None else int(k_max)
+        if self.k_max not in self.action_space.k_max_values:
+            raise ValueError(f'predictive controller k_max={self.k_max} is not in the action '
+                             f'set {self.action_space.k_max_values.tolist()}')
+        self.persistence = (target_persistence(scenario) if persistence is None
+                            else float(persistence))
+        if not (np.isfinite(self.persistence) and 0.0 <= self.persistence <= 1.0):
+            raise ValueError(f'predictive controller persistence must be in [0, 1], got '
+                             f'{persistence!r}')
+        self.tti_s = scenario.timing.tti_s
+        self.name = f'predictive_kmax{self.k_max}_kp{self.kp:g}'
+        self._previous_target = None
+
+    def reset(self, batch_size: int | None = None) -> None:
+        self._previous_target = None
+
+    def raw_velocity_mps(self, observation: Observation) -> np.ndarray:
+        """(B, 3) the unquantized command (stateful: call once per observation, in order)."""
+        target = np.asarray(observation.target_position_m, dtype=np.float64)
+        if (observation.tti_index == 0 or self._previous_target is None
+                or self._previous_target.shape != target.shape):
+            displacement = np.zeros_like(target)
+        else:
+            displacement = target - self._previous_target
+        self._previous_target = target.copy()
+        return (self.kp * observation.relative_position_m
+                + self.persistence * displacement) / self.tti_s
+
+    def act(self, observation: Observation) -> Action:
+        velocity = self.action_space.quantize_velocity(self.raw_velocity_mps(observation))
+        return Action(velocity, np.full(velocity.shape[0], self.k_max, dtype=np.int64))
+
+
 class VelocityOracle(Policy):
     """Upper reference, not a realizable policy: knows the target's true velocity.
 

@@ -12,6 +12,7 @@ from uav_goal_comm.cli import add_scenario_arguments
 from uav_goal_comm.cli import scenario_from_args
 from uav_goal_comm.core.evaluation import evaluate_policy
 from uav_goal_comm.core.policies import PController
+from uav_goal_comm.core.policies import PredictiveController
 from uav_goal_comm.core.policies import RandomPolicy
 from uav_goal_comm.core.policies import VelocityOracle
 from uav_goal_comm.core.rng import stream
@@ -20,6 +21,8 @@ from uav_goal_comm.experiments.deepp_common import dqn_policy
 #: policy name -> factory(scenario, args); other modules (e.g. the DQN) may add entries
 POLICIES = {
     'p_controller': lambda s, a: PController(s, kp=a.kp, k_max=a.k_max),
+    'predictive': lambda s, a: PredictiveController(s, kp=1.0 if a.kp is None else a.kp,
+                                                    k_max=a.k_max),
     'velocity_oracle': lambda s, a: VelocityOracle(s, k_max=a.k_max),
     'random': lambda s, a: RandomPolicy(s, stream(s.seed, 'policy')),
     # DeepP from a checkpoint (default: the shipped one); imported lazily (torch)
@@ -33,9 +36,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--policy', choices=sorted(POLICIES), default='p_controller')
     parser.add_argument('--k-max', type=int, default=None,
                         help='fixed K^max (p_controller: default p_controller.k_max; '
-                        'velocity_oracle: default the largest allowed)')
+                        'predictive, velocity_oracle: default the largest allowed)')
     parser.add_argument('--kp', type=float, default=None,
-                        help='p_controller gain (default: p_controller.kp of the scenario)')
+                        help='p_controller gain (default: p_controller.kp of the scenario); '
+                        'predictive gain (default 1)')
     parser.add_argument('--checkpoint', type=Path, default=None,
                         help='dqn: checkpoint file (default: the shipped '
                         'uav_goal_comm/data/deepp_default.pt)')
