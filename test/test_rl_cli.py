@@ -45,12 +45,14 @@ def test_reproduce_quick_writes_table_and_figure_then_reuses_checkpoints(tmp_pat
     assert '(paper 1.54x)' in out and '(paper 2.06x)' in out
     table = json.loads((tmp_path / 'table.json').read_text())
     assert set(table['curves']) == {'p_controller_kmax1', 'p_controller_kmax_limit',
+                                    'best_classical_kmax1', 'best_classical_kmax_limit',
                                     'deepp_kmax1', 'deepp_learned', 'velocity_oracle'}
+    assert table['curves']['best_classical_kmax1']['specs'][0]['k_max'] == 1
     assert table['thresholds_m'] == [1.0, 2.0] and table['episodes'] == 8
     assert table['train_seed'] != table['evaluation_seed']
     assert (tmp_path / 'fig2.png').stat().st_size > 1000
     rows = (tmp_path / 'table.csv').read_text().splitlines()
-    assert rows[0].startswith('curve,d_th_m,success_mean,success_ci95') and len(rows) == 11
+    assert rows[0].startswith('curve,d_th_m,success_mean,success_ci95') and len(rows) == 15
     assert main(args) == 0
     assert capsys.readouterr().out.count('reusing') == 2
     assert json.loads((tmp_path / 'table.json').read_text())['curves'] == table['curves']

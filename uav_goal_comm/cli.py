@@ -23,6 +23,12 @@ SUBCOMMANDS = {
     'classical': ('uav_goal_comm.experiments.classical',
                   'best classical controller (P or predictive) per fixed K_max, gains chosen '
                   'on a validation seed'),
+    'deepp-plus': ('uav_goal_comm.experiments.plus_study',
+                   'DeepP+ vs the best classical controller: paired differences across seeds'),
+    'pareto': ('uav_goal_comm.experiments.pareto',
+               'success at d_th against transmissions per TTI: classical vs learned fronts'),
+    'bench-study': ('uav_goal_comm.experiments.bench_study',
+                    'wall times of the DeepP+ study and pareto (per agent, whole runs)'),
     'train': ('uav_goal_comm.experiments.train_cli',
               'train a DeepP (DQN) agent on the batch env; save checkpoint + CSV log'),
     'reproduce': ('uav_goal_comm.experiments.reproduce',

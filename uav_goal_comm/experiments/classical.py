@@ -27,6 +27,9 @@ from uav_goal_comm.experiments.sweep import Task
 #: Seed of every selection (classical gains, DeepP+ snapshots); the test seed is the
 #: scenario's (0). Training seeds of the studies are 1..20, so this one is never trained on.
 VALIDATION_SEED = 1000
+#: Episodes simulated at once in every evaluation of the studies: the draws depend on the
+#: batch size, so paired comparisons need the same one.
+EVAL_BATCH = 1000
 #: Gain grids (Kp closes Kp of the measured gap per TTI).
 P_GAINS = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 2.5, 3.0)
 PREDICTIVE_GAINS = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0)
@@ -57,7 +60,7 @@ def evaluate_spec_task(scenario: dict, spec: dict, seed: int, episodes: int,
     """Sweep task: success and airtime of one classical spec on ``seed``."""
     scn = scenario_from_dict(scenario)
     result = evaluate_policy(make_classical(scn, spec), scn, episodes, [d_th],
-                             batch_size=min(episodes, 2000), seed=seed)
+                             batch_size=EVAL_BATCH, seed=seed)
     return {'spec': dict(spec), 'seed': seed, 'episodes': episodes, 'd_th': d_th,
             'success': float(result.success_mean[0]),
             'ci95': float(result.success_ci95[0]),
@@ -65,7 +68,7 @@ def evaluate_spec_task(scenario: dict, spec: dict, seed: int, episodes: int,
 
 
 def select_best_classical(scenario, k_max_values=None, d_th: float | None = None,
-                          validation_seed: int = VALIDATION_SEED, episodes: int = 2000,
+                          validation_seed: int = VALIDATION_SEED, episodes: int = 1000,
                           workers: int = 1, ray_address: str | None = None,
                           progress: bool = False) -> dict:
     """``{'per_k_max': {k: {'spec', 'validation'}}, 'overall': {...}, 'candidates': [...]}``.
@@ -101,7 +104,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--d-th', type=float, default=None, help="d_th in m (default the "
                         "scenario's)")
     parser.add_argument('--validation-seed', type=int, default=VALIDATION_SEED)
-    parser.add_argument('--validation-episodes', type=int, default=2000)
+    parser.add_argument('--validation-episodes', type=int, default=1000)
     parser.add_argument('--episodes', type=int, default=5000,
                         help='test episodes (the scenario seed) of each chosen controller')
     parser.add_argument('--json', type=Path, default=Path('results/classical/best.json'))
@@ -111,7 +114,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def best_classical_table(scenario, k_max_values=None, d_th=None,
-                         validation_seed: int = VALIDATION_SEED, validation_episodes: int = 2000,
+                         validation_seed: int = VALIDATION_SEED, validation_episodes: int = 1000,
                          episodes: int = 5000, workers: int = 1, ray_address=None,
                          progress: bool = False) -> dict:
     """Select on the validation seed, then evaluate each chosen controller on the test seed."""

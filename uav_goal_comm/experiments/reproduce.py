@@ -1,6 +1,8 @@
 """``uav-goal-comm reproduce``: the paper's Fig. 2 -- success probability vs d_th.
 
-Curves: P-controller with K_max = 1 and with K_max = the repetition limit, DeepP with
+Curves: P-controller with K_max = 1 and with K_max = the repetition limit, the best
+classical controller at both (best of P and predictive over a gain grid, chosen on the
+validation seed; ``experiments/classical.py``), DeepP with
 K_max = 1 (81 actions) and with learned K_max (810 actions), and the velocity oracle (a
 privileged bound, for context). DeepP agents are trained here (or reused from the cache
 when a checkpoint of the same scenario, config, seed and d_th exists).
@@ -50,10 +52,12 @@ PROFILES = {
     'quick': {'episodes': 200, 'agents': 'shared',
               'dqn': {'total_updates': 3000, 'learning_starts': 1000, 'eval_interval': 0}},
 }
-CURVES = ('p_controller_kmax1', 'p_controller_kmax_limit', 'deepp_kmax1', 'deepp_learned',
-          'velocity_oracle')
+CURVES = ('p_controller_kmax1', 'p_controller_kmax_limit', 'best_classical_kmax1',
+          'best_classical_kmax_limit', 'deepp_kmax1', 'deepp_learned', 'velocity_oracle')
 LABELS = {'p_controller_kmax1': 'P-controller, K_max = 1',
           'p_controller_kmax_limit': 'P-controller, K_max = {k}',
+          'best_classical_kmax1': 'best classical, K_max = 1',
+          'best_classical_kmax_limit': 'best classical, K_max = {k}',
           'deepp_kmax1': 'DeepP, K_max = 1', 'deepp_learned': 'DeepP, learned K_max',
           'velocity_oracle': 'velocity oracle (privileged bound)'}
 
@@ -144,6 +148,7 @@ def compute_curves(scenario, config, thresholds, agents: str, train_seed: int, e
     }
     for name, policy in baselines.items():
         rows[name] = _curve(evaluate_policy(policy, scenario, episodes, thresholds))
+    rows.update(_best_classical_curves(scenario, thresholds, agents, episodes))
 
     train_thresholds = thresholds if agents == 'per_threshold' else (
         float(scenario.task.distance_threshold_m),)
@@ -178,6 +183,33 @@ def compute_curves(scenario, config, thresholds, agents: str, train_seed: int, e
                 'decode_rate': [r.decode_rate for r in per]}
 
     return rows, train_wall
+
+
+def _best_classical_curves(scenario, thresholds, agents: str, episodes: int) -> dict:
+    """Best of P and predictive over the gain grid (``experiments/classical.py``), chosen on
+    the validation seed: per d_th for ``per_threshold``, at the scenario's d_th for
+    ``shared`` (like the agents)."""
+    from uav_goal_comm.experiments.classical import make_classical
+    from uav_goal_comm.experiments.classical import select_best_classical
+    k_limit = scenario.k_cap
+    out = {}
+    if agents == 'shared':
+        table = select_best_classical(scenario, [1, k_limit])
+        for name, k in (('best_classical_kmax1', 1), ('best_classical_kmax_limit', k_limit)):
+            spec = table['per_k_max'][k]['spec']
+            out[name] = _curve(evaluate_policy(make_classical(scenario, spec), scenario,
+                                               episodes, thresholds)) | {'specs': [spec]}
+        return out
+    per = {t: select_best_classical(scenario, [1, k_limit], d_th=t) for t in thresholds}
+    for name, k in (('best_classical_kmax1', 1), ('best_classical_kmax_limit', k_limit)):
+        specs = [per[t]['per_k_max'][k]['spec'] for t in thresholds]
+        results = [evaluate_policy(make_classical(scenario, sp), scenario, episodes, [t])
+                   for sp, t in zip(specs, thresholds)]
+        out[name] = {'success_mean': [float(r.success_mean[0]) for r in results],
+                     'success_ci95': [float(r.success_ci95[0]) for r in results],
+                     'transmissions_per_tti': [r.transmissions_per_tti for r in results],
+                     'decode_rate': [r.decode_rate for r in results], 'specs': specs}
+    return out
 
 
 def _curve(result) -> dict:
@@ -251,6 +283,9 @@ def _print(rows, thresholds, table, k_limit) -> None:
         print(f'  DeepP K_max = 1:       {at2["deepp_kmax1"]:.2f}x   (paper 1.54x)')
         print(f'  DeepP learned K_max:   {at2["deepp_learned"]:.2f}x   (paper 2.06x)')
         print(f'  P-controller K_max={k_limit}: {at2["p_controller_kmax_limit"]:.2f}x')
+        print(f'  best classical K_max = 1: {at2["best_classical_kmax1"]:.2f}x, K_max='
+              f'{k_limit}: {at2["best_classical_kmax_limit"]:.2f}x (gains on the validation '
+              'seed)')
 
 
 def _plot(path: Path, rows, thresholds, k_limit, scenario, episodes) -> None:
@@ -259,6 +294,8 @@ def _plot(path: Path, rows, thresholds, k_limit, scenario, episodes) -> None:
     import matplotlib.pyplot as plt
     styles = {'p_controller_kmax1': ('tab:blue', 'o', '--'),
               'p_controller_kmax_limit': ('tab:blue', 's', '-'),
+              'best_classical_kmax1': ('tab:green', 'v', '--'),
+              'best_classical_kmax_limit': ('tab:green', 'P', '-'),
               'deepp_kmax1': ('tab:red', '^', '--'), 'deepp_learned': ('tab:red', 'D', '-'),
               'velocity_oracle': ('0.5', None, ':')}
     fig, ax = plt.subplots(figsize=(6, 4.2))

@@ -18,6 +18,8 @@ from .network import QNetwork
 
 FORMAT = 'uav_goal_comm.dqn'
 FORMAT_VERSION = 1
+#: network kinds (optional key 'kind', default 'deepp': version-1 files stay readable)
+KINDS = ('deepp', 'deepp_plus')
 REQUIRED_KEYS = ('format', 'format_version', 'state_dict', 'network', 'features',
                  'action_set', 'scenario', 'dqn_config', 'training')
 
@@ -33,7 +35,11 @@ def action_set_of(scenario) -> dict[str, list]:
 
 
 def save_checkpoint(path: str | Path, network: QNetwork, feature_spec: dict, scenario,
-                    dqn_config: dict, training: dict) -> Path:
+                    dqn_config: dict, training: dict, kind: str = 'deepp') -> Path:
+    """``kind`` 'deepp' (one Q-value per flat action) or 'deepp_plus' (residual actions,
+    ``rl/deepp_plus.py``); older checkpoints without the key are 'deepp'."""
+    if kind not in KINDS:
+        raise ValueError(f'unknown checkpoint kind {kind!r}; known: {KINDS}')
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
@@ -41,7 +47,7 @@ def save_checkpoint(path: str | Path, network: QNetwork, feature_spec: dict, sce
         'state_dict': {k: v.detach().cpu().clone() for k, v in network.state_dict().items()},
         'network': network.config(), 'features': dict(feature_spec),
         'action_set': action_set_of(scenario), 'scenario': scenario.to_dict(),
-        'dqn_config': dict(dqn_config), 'training': dict(training),
+        'dqn_config': dict(dqn_config), 'training': dict(training), 'kind': kind,
     }
     tmp = path.with_name(path.name + '.tmp')
     torch.save(payload, tmp)
@@ -86,8 +92,15 @@ def load_checkpoint(path: str | Path, scenario=None, features: str | None = None
         raise CheckpointError(f'checkpoint {path}: feature spec {spec!r} does not match the '
                               f'network input size {network.input_dim}')
     stored_actions = payload['action_set']
-    n_stored = (len(stored_actions.get('vx_mps', [])) * len(stored_actions.get('vy_mps', []))
-                * len(stored_actions.get('vz_mps', [])) * len(stored_actions.get('k_max', [])))
+    kind = payload.get('kind', 'deepp')
+    if kind not in KINDS:
+        raise CheckpointError(f'checkpoint {path}: unknown kind {kind!r}; known: {KINDS}')
+    if kind == 'deepp':
+        n_stored = (len(stored_actions.get('vx_mps', [])) * len(stored_actions.get('vy_mps', []))
+                    * len(stored_actions.get('vz_mps', []))
+                    * len(stored_actions.get('k_max', [])))
+    else:  # residual: 9 grid offsets x the K_max values
+        n_stored = len(spec.get('offsets', [])) * len(stored_actions.get('k_max', []))
     if n_stored != network.n_actions:
         raise CheckpointError(f'checkpoint {path}: action set of {n_stored} actions but the '
                               f'network has {network.n_actions} outputs')

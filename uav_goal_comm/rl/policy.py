@@ -61,8 +61,9 @@ class DQNPolicy(Policy):
         return Action(velocity, k_max)
 
 
-def policy_for_scenario(scenario, checkpoint=None) -> 'DQNPolicy':
-    """DeepP from ``checkpoint`` (default: the shipped one) acting in ``scenario``.
+def policy_for_scenario(scenario, checkpoint=None):
+    """DeepP (or DeepP+, by the checkpoint's kind) from ``checkpoint`` (default: the shipped
+    one) acting in ``scenario``.
 
     A K_max = 1 agent (its action set a subset of the scenario's) is accepted: it acts with
     its own restricted set, which the scenario's env allows.
@@ -73,5 +74,12 @@ def policy_for_scenario(scenario, checkpoint=None) -> 'DQNPolicy':
     if stored != wanted and all(stored[k] == wanted[k] for k in ('vx_mps', 'vy_mps', 'vz_mps')) \
             and set(stored['k_max']) <= set(wanted['k_max']):
         scenario = scenario.with_overrides({'actions.k_max': stored['k_max']})
+    if payload.get('kind', 'deepp') == 'deepp_plus':
+        from .deepp_plus import DeepPPlusPolicy
+        network, payload = load_checkpoint(path, scenario=scenario)
+        name = 'deepp_plus_kmax1' if stored['k_max'] == [1] else 'deepp_plus'
+        policy = DeepPPlusPolicy(network, payload['features'], scenario, name=name)
+        policy.checkpoint = payload
+        return policy
     name = 'deepp_kmax1' if stored['k_max'] == [1] else 'deepp'
     return DQNPolicy.from_checkpoint(path, scenario=scenario, name=name)

@@ -1,0 +1,119 @@
+"""DeepP+: cost-aware reward, snapshot margin, a short real training, checkpoint round trip."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from uav_goal_comm.core.config import load_scenario
+from uav_goal_comm.core.env import BatchEnv
+from uav_goal_comm.core.evaluation import evaluate_policy
+from uav_goal_comm.core.evaluation import paired_difference
+from uav_goal_comm.core.policies import PController
+
+torch = pytest.importorskip('torch')
+
+from uav_goal_comm.rl.checkpoint import CheckpointError  # noqa: E402
+from uav_goal_comm.rl.checkpoint import load_checkpoint  # noqa: E402
+from uav_goal_comm.rl.deepp_plus import DeepPPlusConfig  # noqa: E402
+from uav_goal_comm.rl.deepp_plus import front_margin  # noqa: E402
+from uav_goal_comm.rl.deepp_plus import residual_spec  # noqa: E402
+from uav_goal_comm.rl.deepp_plus import ResidualActions  # noqa: E402
+from uav_goal_comm.rl.deepp_plus import step_reward  # noqa: E402
+from uav_goal_comm.rl.deepp_plus import train_plus  # noqa: E402
+from uav_goal_comm.rl.policy import policy_for_scenario  # noqa: E402
+
+SHORT = {'total_updates': 300, 'learning_starts': 1000, 'eval_interval': 100,
+         'eval_episodes': 100, 'num_envs': 32, 'hidden_sizes': (32, 32)}
+
+
+def test_cost_aware_reward_by_hand():
+    # two sub-samples at 1 m and 3 m, d_th = 2 m: V = 1 and e^(2 - 3) - 1; 3 repetitions
+    step = SimpleNamespace(info=SimpleNamespace(
+        distances_m=np.array([[1.0, 3.0]]),
+        channel=SimpleNamespace(repetition=SimpleNamespace(transmissions=np.array([3])))))
+    expected = (1.0 + np.exp(-1.0) - 1.0) / 2 - 0.05 * 3
+    assert step_reward(step, 2.0, 0.05) == pytest.approx([expected])
+    assert step_reward(step, 2.0, 0.0) == pytest.approx([np.exp(-1.0) / 2])
+
+
+def test_front_margin_is_against_the_cheapest_point_with_at_least_the_airtime():
+    front = [(1.0, 0.80), (1.7, 0.90), (2.1, 0.92)]
+    assert front_margin(0.91, 1.6, front) == pytest.approx(0.01)   # beats (1.7, 0.90)
+    assert front_margin(0.91, 1.8, front) == pytest.approx(-0.01)  # must beat (2.1, 0.92)
+    assert front_margin(0.99, 2.5, front) == -1.0                  # costlier than the front
+
+
+def test_residual_actions_stay_in_the_paper_set():
+    scenario = load_scenario()
+    actions = ResidualActions(scenario, residual_spec(scenario, 1.5)['offsets'])
+    base = np.array([[2000.0, -500.0, 0.0], [0.0, 0.0, 0.0]])
+    # offset (+1, -1) with K_max = 3: the x grid is clipped at 2000 m/s
+    index = np.array([(2 * 3 + 0) * 10 + 2, 4 * 10 + 0])
+    velocity, k_max = actions.velocities(base, index)
+    assert velocity.tolist() == [[2000.0, -1000.0, 0.0], [0.0, 0.0, 0.0]]
+    assert k_max.tolist() == [3, 1]
+
+
+def test_short_training_beats_the_kp05_p_controller_and_round_trips(tmp_path):
+    scenario = load_scenario().with_overrides({'actions.k_max': [1]})
+    config = DeepPPlusConfig().with_overrides(SHORT)
+    result = train_plus(scenario, config, seed=1, validation_seed=1000)
+    full = load_scenario()
+    trained = evaluate_policy(result.policy(), full, 300, [2.0], batch_size=300)
+    p_controller = evaluate_policy(PController(full, kp=0.5, k_max=1), full, 300, [2.0],
+                                   batch_size=300)
+    assert paired_difference(trained, p_controller).lower95 > 0.2  # ~0.77 vs ~0.38
+
+    # checkpoint round trip: the shipped loader (evaluate, bs_agent) gives the same actions
+    path = result.save(tmp_path / 'plus_kmax1.pt')
+    loaded = policy_for_scenario(full, path)
+    assert loaded.name == 'deepp_plus_kmax1'
+    again_eval = evaluate_policy(loaded, full, 300, [2.0], batch_size=300)
+    assert np.array_equal(again_eval.success, trained.success)
+    from uav_goal_comm.nodes.policies import make_policy
+    node_policy = make_policy('dqn', full, str(path), 0)
+    obs = BatchEnv(full, 1, seed=4).reset()
+    assert node_policy.act(obs).k_max.tolist() == [1]
+
+
+def test_bad_deepp_plus_checkpoints_are_named(tmp_path):
+    scenario = load_scenario()
+    result = train_plus(scenario, DeepPPlusConfig().with_overrides(
+        SHORT | {'total_updates': 20, 'learning_starts': 300, 'eval_interval': 20,
+                 'residual_velocity': False}), seed=2, validation_seed=1000)
+    path = result.save(tmp_path / 'plus.pt')
+    _, payload = load_checkpoint(path, scenario=scenario)
+    assert payload['kind'] == 'deepp_plus' and payload['network']['n_actions'] == 10
+    payload['kind'] = 'other'
+    torch.save(payload, tmp_path / 'kind.pt')
+    with pytest.raises(CheckpointError, match='unknown kind'):
+        load_checkpoint(tmp_path / 'kind.pt')
+    payload['kind'] = 'deepp'  # 10 outputs cannot be the 810 flat actions
+    torch.save(payload, tmp_path / 'flat.pt')
+    with pytest.raises(CheckpointError, match='810 actions'):
+        load_checkpoint(tmp_path / 'flat.pt')
+
+
+def test_the_airtime_price_is_learned():
+    # K_max learned over the predictive velocity: a price on repetitions must cut airtime
+    scenario = load_scenario()
+    short = SHORT | {'residual_velocity': False, 'total_updates': 400, 'eval_interval': 400}
+    free, priced = (train_plus(scenario, DeepPPlusConfig().with_overrides(
+        short | {'cost_per_transmission': c}), seed=3, validation_seed=1000)
+        for c in (0.0, 0.3))
+    tx = [evaluate_policy(r.policy(), scenario, 200, [2.0], batch_size=200
+                          ).transmissions_per_tti for r in (free, priced)]
+    assert tx[1] < tx[0] - 0.3, tx
+
+
+def test_training_is_a_function_of_its_seed():
+    scenario = load_scenario()
+    config = DeepPPlusConfig().with_overrides(SHORT | {'total_updates': 30,
+                                                       'learning_starts': 300,
+                                                       'eval_interval': 30})
+    a, b = (train_plus(scenario, config, seed=5, validation_seed=1000) for _ in range(2))
+    for k, v in a.network.state_dict().items():
+        assert torch.equal(v, b.network.state_dict()[k])
+    with pytest.raises(ValueError, match='validation seed'):
+        train_plus(scenario, config, seed=5, validation_seed=0)
