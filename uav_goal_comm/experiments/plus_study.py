@@ -199,6 +199,42 @@ def run_study(scenario, variants, seeds, out_dir: Path, episodes: int, workers: 
     return table
 
 
+DATA_DIR = Path(__file__).resolve().parents[1] / 'data'
+
+
+def ship(table: dict, data_dir: Path = DATA_DIR) -> dict:
+    """Copy each variant's agent with the best VALIDATION score (never the test score) to
+    ``data_dir/deepp_plus_<variant>.pt`` with a JSON record beside it."""
+    import shutil
+
+    from uav_goal_comm.rl.checkpoint import load_checkpoint
+    shipped = {}
+    for v, row in table['variants'].items():
+        scored = []
+        for r in row['seeds']:
+            _, payload = load_checkpoint(r['checkpoint'])
+            t = payload['training']
+            chosen = [h for h in t['history'] if h['updates'] == t['selected_updates']][0]
+            scored.append((chosen['validation_score'], r['seed'], r, payload))
+        score, seed, r, payload = max(scored, key=lambda x: (x[0], -x[1]))
+        target = data_dir / f'deepp_plus_{v}.pt'
+        shutil.copyfile(r['checkpoint'], target)
+        record = {'checkpoint': target.name, 'kind': 'deepp_plus', 'variant': v,
+                  'chosen_by': 'best validation score of the study seeds (seed '
+                  f'{table["validation_seed"]}), not the test score',
+                  'validation_score': score, 'study_command': table.get('command'),
+                  'training': payload['training'], 'config': payload['dqn_config'],
+                  'network': payload['network'], 'features': payload['features'],
+                  'test': {'seed': table['test_seed'], 'episodes': table['episodes'],
+                           'success': r['success'], 'ci95': r['ci95'],
+                           'transmissions_per_tti': r['transmissions_per_tti'],
+                           'paired_vs_classical': r['vs']}}
+        target.with_suffix('.json').write_text(json.dumps(record, indent=2) + '\n')
+        shipped[v] = {'seed': seed, 'path': str(target), 'validation_score': score}
+        print(f'shipped {target} (seed {seed}, validation score {score:+.4f})')
+    return shipped
+
+
 def print_table(table: dict) -> None:
     print(f'DeepP+ vs best classical at d_th = {table["d_th"]:g} m: test seed '
           f'{table["test_seed"]}, {table["episodes"]} paired episodes; classical gains and '
@@ -271,6 +307,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--out-dir', type=Path, default=Path('results/deepp_plus'))
     add_plus_arguments(parser)
     parser.add_argument('--no-progress', action='store_true')
+    parser.add_argument('--ship', action='store_true',
+                        help='copy the best-on-validation agent of each variant to '
+                        'uav_goal_comm/data/deepp_plus_<variant>.pt with its JSON record')
     add_sweep_arguments(parser)
     add_scenario_arguments(parser, seed_help="test seed (default: the scenario's, 0)")
 
@@ -290,6 +329,9 @@ def run(args: argparse.Namespace) -> int:
     args.out_dir.mkdir(parents=True, exist_ok=True)
     path = args.out_dir / 'table.json'
     table['scenario'] = scenario.to_dict()
+    table['command'] = command_line()
+    if args.ship:
+        table['shipped'] = ship(table)
     path.write_text(json.dumps(table, indent=2) + '\n')
     print(f'\nwrote {path} ({table["wall_s"]:.0f} s)')
     return 0
