@@ -6,7 +6,7 @@
 #
 # usage: launch_scripts/run_all.sh [options] [name:=value ...]
 #   --policy NAME       p_controller (default) | dqn | velocity_oracle   (or policy:=NAME)
-#   --checkpoint FILE   DQN checkpoint (default: the shipped one)       (or checkpoint:=FILE)
+#   --checkpoint FILE   DQN checkpoint (default: the best shipped, DeepP+)  (or checkpoint:=FILE)
 #   --episodes N        episodes to run (default: the params file's)    (or episodes:=N)
 #   --seed S            master seed (a scenario override)               (or seed:=S)
 #   --set KEY=VALUE     scenario override, repeatable (e.g. --set timing.episode_ttis=20)

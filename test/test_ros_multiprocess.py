@@ -154,12 +154,29 @@ def test_missing_node_is_reported_by_name(tmp_path, ros_domain_id):
 
 
 def test_run_all_with_the_shipped_dqn_equals_core_env(tmp_path, ros_domain_id):
-    """The README's main job (the shipped checkpoint, default path), one short episode."""
-    from uav_goal_comm.rl.policy import DEFAULT_CHECKPOINT
-    from uav_goal_comm.rl.policy import DQNPolicy
-    assert DEFAULT_CHECKPOINT.is_file()
+    """The README's main job (the best shipped agent, default path), one short episode."""
+    from uav_goal_comm.rl.policy import MAIN_CHECKPOINT
+    from uav_goal_comm.rl.policy import policy_for_scenario
+    assert MAIN_CHECKPOINT.is_file()
     proc = run_all(tmp_path, ros_domain_id, '--policy', 'dqn', '--episodes', '1')
     assert proc.returncode == 0, proc.stdout + proc.stderr
     scenario = load_scenario(None, OVERRIDES)
-    reference = reference_records(scenario, DQNPolicy.from_checkpoint(None, scenario), 1)
+    reference = reference_records(scenario, policy_for_scenario(scenario, None), 1)
+    assert reference[0]['k_max'] >= 1 and policy_for_scenario(scenario).name == 'deepp_plus'
     assert first_difference(read_records(tmp_path), reference) is None
+
+
+@pytest.mark.parametrize('variant', ['learned', 'kmax1'])
+def test_run_all_with_a_shipped_deepp_plus_equals_core_env(tmp_path, ros_domain_id, variant):
+    """DeepP+ (residual checkpoint kind) through run_all.sh --checkpoint, one short episode."""
+    from uav_goal_comm.rl.policy import policy_for_scenario
+    checkpoint = ROOT / 'uav_goal_comm' / 'data' / f'deepp_plus_{variant}.pt'
+    proc = run_all(tmp_path, ros_domain_id, '--policy', 'dqn', '--checkpoint',
+                   str(checkpoint), '--episodes', '1')
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    scenario = load_scenario(None, OVERRIDES)
+    reference = reference_records(scenario, policy_for_scenario(scenario, checkpoint), 1)
+    records = read_records(tmp_path)
+    assert first_difference(records, reference) is None
+    if variant == 'kmax1':
+        assert {r['k_max'] for r in records} == {1}

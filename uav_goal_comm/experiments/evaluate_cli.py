@@ -41,8 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='p_controller gain (default: p_controller.kp of the scenario); '
                         'predictive gain (default 1)')
     parser.add_argument('--checkpoint', type=Path, default=None,
-                        help='dqn: checkpoint file (default: the shipped '
-                        'uav_goal_comm/data/deepp_default.pt)')
+                        help='dqn: checkpoint file, DeepP or DeepP+ (default: the best shipped '
+                        'agent, uav_goal_comm/data/deepp_plus_learned.pt; the paper-faithful '
+                        'DeepP is deepp_default.pt)')
     parser.add_argument('--episodes', type=int, default=1000)
     parser.add_argument('--batch-size', type=int, default=1000,
                         help='episodes simulated at once; 1 draws exactly what a ROS run '

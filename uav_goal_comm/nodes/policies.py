@@ -6,7 +6,8 @@ from __future__ import annotations
 #: policy name -> what it is (the README lists these)
 POLICY_NAMES = {
     'p_controller': "the paper's baseline, Kp and K_max from the scenario's p_controller",
-    'dqn': 'DeepP, the trained Q-network (checkpoint parameter; default: the shipped one)',
+    'dqn': 'DeepP or DeepP+, a trained Q-network (checkpoint parameter; default: the best '
+           'shipped agent, DeepP+ deepp_plus_learned.pt)',
     'velocity_oracle': 'reference only: knows the target velocity (target/odom twist)',
 }
 

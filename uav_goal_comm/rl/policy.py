@@ -14,8 +14,12 @@ from .checkpoint import action_set_of
 from .checkpoint import load_checkpoint
 from .features import FeatureEncoder
 
-#: The checkpoint shipped as package data (see ``uav_goal_comm/data/README.md``).
+#: The paper-faithful DeepP reproduction shipped as package data (see
+#: ``uav_goal_comm/data/README.md``); ``DQNPolicy.from_checkpoint()`` loads it.
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / 'data' / 'deepp_default.pt'
+#: The best learned agent (DeepP+, learned K_max): what the BS agent and ``evaluate --policy
+#: dqn`` use when no checkpoint is given (the main job, ``run_all.sh --policy dqn``).
+MAIN_CHECKPOINT = DEFAULT_CHECKPOINT.with_name('deepp_plus_learned.pt')
 
 
 class DQNPolicy(Policy):
@@ -62,13 +66,13 @@ class DQNPolicy(Policy):
 
 
 def policy_for_scenario(scenario, checkpoint=None):
-    """DeepP (or DeepP+, by the checkpoint's kind) from ``checkpoint`` (default: the shipped
-    one) acting in ``scenario``.
+    """DeepP (or DeepP+, by the checkpoint's kind) from ``checkpoint`` (default: the best
+    shipped agent, ``MAIN_CHECKPOINT``) acting in ``scenario``.
 
     A K_max = 1 agent (its action set a subset of the scenario's) is accepted: it acts with
     its own restricted set, which the scenario's env allows.
     """
-    path = DEFAULT_CHECKPOINT if checkpoint is None else checkpoint
+    path = MAIN_CHECKPOINT if checkpoint is None else checkpoint
     _, payload = load_checkpoint(path)
     stored, wanted = payload['action_set'], action_set_of(scenario)
     if stored != wanted and all(stored[k] == wanted[k] for k in ('vx_mps', 'vy_mps', 'vz_mps')) \
