@@ -290,6 +290,8 @@ def plus_overrides(items: list[str]) -> dict:
         value = parse_yaml(text)
         if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
+        if isinstance(default, tuple) and isinstance(value, list):
+            value = tuple(value)
         if type(value) is not type(default):
             raise ValueError(f'--plus {key}={text!r}: expected a {type(default).__name__}')
         out[key.strip()] = value
