@@ -42,6 +42,9 @@ WATCHDOG_PERIOD_S = 0.05
 HEARTBEAT_PERIOD_S = 0.25
 
 
+#: start of the log line with the process CPU time a node used during the run (bench_ros)
+CPU_LINE = 'process CPU time during the run:'
+
 #: executors a node process can spin with (measured in experiments/bench_ros.py)
 EXECUTORS = ('events', 'single_threaded')
 
@@ -121,6 +124,12 @@ class SimNode(Node):
         self.fingerprint = protocol.scenario_fingerprint(self.scenario)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, 'diagnostics',
                                                      messages.OBSERVER_QOS)
+        self._run_cpu_start_s: float | None = None  # process CPU time when the run started
+        self.run_cpu_s: float | None = None  # process CPU time from the start to finish()
+
+    def mark_run_start(self) -> None:
+        """The run has started: from now on this process's CPU time counts as the run's."""
+        self._run_cpu_start_s = time.process_time()
 
     # parameters ---------------------------------------------------------------------
 
@@ -205,6 +214,9 @@ class SimNode(Node):
             return
         self.exit_code = exit_code
         self.reason = reason
+        if self._run_cpu_start_s is not None:  # bench_ros reads this line
+            self.run_cpu_s = time.process_time() - self._run_cpu_start_s
+            self.get_logger().info(f'{CPU_LINE} {self.run_cpu_s:.6f} s')
         if reason:
             log = self.get_logger().info if exit_code == 0 else self.get_logger().error
             log(reason)
@@ -328,6 +340,7 @@ class Participant(SimNode):
             self.started = True
             self.total_ttis = total
             self._clock_heard_s = time.monotonic()
+            self.mark_run_start()
             self.on_start()
         elif text == 'finished':
             self.accept('status')

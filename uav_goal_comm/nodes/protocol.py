@@ -37,6 +37,11 @@ PARTICIPANTS = ('bs_agent', 'channel', 'uav', 'target', 'metrics')
 
 NS_PER_S = 1_000_000_000
 
+#: how many TTIs the target (which depends on nothing) may publish ahead of the last TTI the
+#: metrics node closed; bounds every KEEP_ALL queue of the graph. A protocol setting, not a
+#: model number: the results do not depend on it
+TARGET_LEAD_TTIS = 4
+
 
 class Topic(NamedTuple):
     name: str          #: relative topic name (a namespace applies), except /clock

@@ -95,6 +95,7 @@ class SimClockNode(SimNode):
     def _start(self) -> None:
         self.started = True
         self.started_wall_s = time.monotonic()
+        self.mark_run_start()
         self.get_logger().info(f'all participants matched; running {self.episodes} episodes '
                                f'x {self.scenario.timing.episode_ttis} TTIs')
         self.last_heard = {role: self.started_wall_s for role in protocol.PARTICIPANTS}
