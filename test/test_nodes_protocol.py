@@ -45,6 +45,23 @@ def test_inbox_takes_only_the_expected_tti_once():
     assert not inbox.ready('a')
 
 
+def test_a_windowed_inbox_takes_the_ttis_ahead_in_order_only():
+    inbox = protocol.Inbox(('odom',), {'odom': 3})
+    inbox.expect('odom', 5)
+    assert 'expected TTI 5' in inbox.offer('odom', 6, 'early')  # not after the one held
+    assert inbox.offer('odom', 5, 'o5') is None
+    assert inbox.offer('odom', 6, 'o6') is None
+    assert 'duplicate' in inbox.offer('odom', 6, 'again')
+    assert 'expected TTI 7' in inbox.offer('odom', 4, 'closed')
+    assert inbox.offer('odom', 7, 'o7') is None
+    assert 'more than 3 TTIs ahead' in inbox.offer('odom', 8, 'o8')
+    assert inbox.ready() and inbox.value('odom') == 'o5'
+    inbox.expect('odom', 6)  # TTI 5 consumed: 6 and 7 are kept
+    assert inbox.value('odom') == 'o6' and inbox.offer('odom', 8, 'o8') is None
+    inbox.expect('odom', None)
+    assert not inbox.ready() and 'no message is expected' in inbox.offer('odom', 9, 'x')
+
+
 def test_check_command_rejects_bad_velocity_and_k_max():
     low, high = np.array([-2000.0, -2000.0, 0.0]), np.array([2000.0, 2000.0, 0.0])
     velocity, k_max = protocol.check_command([500.0, -2000.0, 0.0], 3.0, low, high, 10)
@@ -97,6 +114,8 @@ def test_every_subscribed_topic_has_a_publisher_and_matches_are_counted():
     assert protocol.expected_matches('metrics')[1]['diagnostics'] == 6  # every ledger
     clock_pub, clock_sub = protocol.expected_matches('sim_clock')
     assert clock_pub['status'] == 5 and clock_sub['done'] == 5
+    assert 'open' not in protocol.TOPICS  # no per-TTI barrier: nothing opens a TTI
+    assert protocol.expected_matches('target')[1]['metrics_tti'] == 1  # the credit
 
 
 def test_fingerprint_changes_with_the_scenario_and_ready_round_trips():
@@ -104,7 +123,7 @@ def test_fingerprint_changes_with_the_scenario_and_ready_round_trips():
     assert protocol.scenario_fingerprint(base) == protocol.scenario_fingerprint(load_scenario())
     assert protocol.scenario_fingerprint(base) != protocol.scenario_fingerprint(
         base.with_overrides({'seed': 1}))
-    info = protocol.ReadyInfo('uav', 'uav', '/ns', 'abc', 'sim/open: 0/1 publishers')
+    info = protocol.ReadyInfo('uav', 'uav', '/ns', 'abc', 'channel/command: 0/1 publishers')
     assert protocol.parse_ready(protocol.ready_text(info)) == info
     with pytest.raises(ValueError):
         protocol.parse_ready('intruder|x|/|abc')

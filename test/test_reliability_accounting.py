@@ -11,20 +11,21 @@ def _ledgers(ttis=10):
     ledgers = {r: {'sent': {}, 'received': {}} for r in (protocol.CLOCK,) + protocol.PARTICIPANTS}
     for key in accounting.AUDITED:
         topic = protocol.TOPICS[key]
+        sent = 1 if key == 'done' else ttis  # sim/done: once per run
         for role in topic.publishers:
-            ledgers[role]['sent'][key] = ttis
+            ledgers[role]['sent'][key] = sent
         for role in topic.subscribers:
-            ledgers[role]['received'][key] = {'accepted': ttis * len(topic.publishers),
+            ledgers[role]['received'][key] = {'accepted': sent * len(topic.publishers),
                                               'rejected': 0}
     return ledgers
 
 
 def test_ledger_round_trips_through_diagnostic_values():
     sent = {'uav_pose': 7, 'done': 3}
-    received = {'open': {'accepted': 3, 'rejected': 2}, 'channel_command': {'accepted': 1,
-                                                                            'rejected': 0}}
+    received = {'metrics_tti': {'accepted': 3, 'rejected': 2},
+                'channel_command': {'accepted': 1, 'rejected': 0}}
     values = accounting.ledger_values(sent, received)
-    assert values['uav/pose.sent'] == 7 and values['sim/open.rejected'] == 2
+    assert values['uav/pose.sent'] == 7 and values['metrics/tti.rejected'] == 2
     text = {k: str(v) for k, v in values.items()}
     assert accounting.parse_ledger(text) == {'sent': sent, 'received': received}
 
@@ -41,17 +42,18 @@ def test_a_clean_run_passes_the_audit():
     result = accounting.audit(_ledgers())
     assert result['lost'] == 0 and result['dropped'] == {} and result['missing_ledgers'] == []
     assert accounting.audit_problems(result) == []
-    assert result['topics']['sim/done'] == {'sent': 50, 'sim_clock': 50}
+    assert result['topics']['sim/done'] == {'sent': 5, 'sim_clock': 5}
+    assert result['topics']['metrics/tti'] == {'sent': 10, 'target': 10}
     assert result['topics']['uav/pose'] == {'sent': 10, 'bs_agent': 10, 'channel': 10}
 
 
 def test_a_dropped_message_an_extra_one_and_a_missing_ledger_are_problems():
     ledgers = _ledgers()
     ledgers['metrics']['received']['channel_ack']['accepted'] -= 1
-    ledgers['uav']['received']['open']['accepted'] += 1
+    ledgers['target']['received']['metrics_tti']['accepted'] += 1
     result = accounting.audit(ledgers)
     assert result['dropped'] == {'channel/ack -> metrics': 1} and result['lost'] == 1
-    assert result['unexpected'] == {'sim/open -> uav': 1}
+    assert result['unexpected'] == {'metrics/tti -> target': 1}
     problems = accounting.audit_problems(result)
     assert len(problems) == 2 and 'lost inside the emulation' in problems[0]
     del ledgers['target']

@@ -37,7 +37,7 @@ def test_a_clean_run_accounts_for_every_message(ros_domain_id):
     for key in accounting.AUDITED:
         topic = protocol.TOPICS[key]
         row = summary['audit']['topics'][topic.name]
-        per_publisher = ttis
+        per_publisher = 1 if key == 'done' else ttis  # sim/done: once, after the last TTI
         assert row['sent'] == per_publisher * len(topic.publishers), (key, row)
         assert all(row[role] == row['sent'] for role in topic.subscribers), (key, row)
     assert summary['accounting']['bs_agent']['sent']['bs_command'] == ttis

@@ -132,19 +132,19 @@ def test_fuzzer_process_against_run_all(tmp_path, ros_domain_id):
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['complete'] and not summary['failed'] and summary['messages_lost'] == 0
     # a clean run's counts, derived: one accepted message per TTI and subscriber (sim/done:
-    # one per participant; sim/status: 'running' and 'finished'), nothing rejected
+    # one per participant and run; sim/status: 'running' and 'finished'), nothing rejected
     ttis = episodes * scenario.timing.episode_ttis
     clean = {role: {'received': {key: {'accepted': ttis, 'rejected': 0}
                                  for key in ledger['received']}}
              for role, ledger in summary['accounting'].items()}
-    clean['sim_clock']['received']['done']['accepted'] = ttis * len(protocol.PARTICIPANTS)
+    clean['sim_clock']['received']['done']['accepted'] = len(protocol.PARTICIPANTS)
     for role in protocol.PARTICIPANTS:
         clean[role]['received']['status']['accepted'] = 0
         clean[role]['received']['clock']['rejected'] = 0
-        # the ledger in the summary is the one sent with the last sim/done (before
-        # 'finished') or at the end: 'running' and perhaps 'finished', never a fuzz status
+        # the ledger in the summary is the one sent after its sim/done (before 'finished')
+        # or at the end: 'running' and perhaps 'finished', never a fuzz status
         assert summary['accounting'][role]['received']['status']['accepted'] in (1, 2)
-    # Across processes a node's ledger in the summary is the one it sent with its last
+    # Across processes a node's ledger in the summary is the one it sent after its
     # sim/done: a fuzz message still queued behind that is consumed but not in the summary.
     caused, expected = check_fuzzed_accounting(
         clean, summary['accounting'], counts, exact=tuple(k for k in COUNTED if k != 'status'))

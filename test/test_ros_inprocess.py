@@ -71,30 +71,39 @@ class Rogue(Node):
         qos = messages.LOCKSTEP_QOS
         self.tti_clock, self.L = tti_clock, L
         self.pubs = {key: self.create_publisher(t, protocol.TOPICS[key].name, qos) for key, t in (
-            ('open', Header), ('done', Header), ('uav_pose', PoseStamped),
+            ('done', Header), ('uav_pose', PoseStamped),
             ('target_odom', Odometry), ('bs_command', TwistStamped),
             ('channel_command', TwistStamped), ('channel_ack', DiagnosticArray),
-            ('uav_subsamples', PoseArray), ('target_subsamples', PoseArray))}
-        self.create_subscription(Header, protocol.TOPICS['open'].name, self._on_open, qos)
+            ('uav_subsamples', PoseArray), ('target_subsamples', PoseArray),
+            ('metrics_tti', DiagnosticArray))}
+        # the uav's pose of TTI k says that TTI k has started
+        self.create_subscription(PoseStamped, protocol.TOPICS['uav_pose'].name, self._on_pose,
+                                 qos)
+        self.last_k = -1
         self.sent = 0
 
-    def _on_open(self, msg):
+    def _on_pose(self, msg):
         try:
-            k = self.tti_clock.index(messages.stamp_ns(msg))
+            k = self.tti_clock.index(messages.stamp_ns(msg.header))
         except ValueError:  # its own off-grid message
             return
-        if not 5 <= k <= 30 or msg.frame_id:
+        p = msg.pose.position
+        if not (math.isfinite(p.x) and (p.x, p.y, p.z) != (0.0, 0.0, 0.0)):
+            return  # its own
+        if not 5 <= k <= 30 or k <= self.last_k:
             return
-        now, later = self.tti_clock.stamp_ns(k), self.tti_clock.stamp_ns(k + 3)
+        self.last_k = k
+        # later: past every window (a node takes up to TARGET_LEAD_TTIS ahead, in order)
+        now = self.tti_clock.stamp_ns(k)
+        later = self.tti_clock.stamp_ns(k + protocol.TARGET_LEAD_TTIS + 3)
         nan3, ok3 = [math.nan, 0.0, 0.0], [0.0, 0.0, 0.0]
         p = self.pubs
-        p['open'].publish(messages.header(later, frame_id='rogue'))
-        p['open'].publish(messages.header(now + 1, 'rogue'))                  # off the TTI grid
         p['done'].publish(Header(stamp=messages.stamp(later), frame_id='uav'))
         p['done'].publish(Header(stamp=messages.stamp(now), frame_id='intruder'))
         p['uav_pose'].publish(messages.pose_stamped(now, nan3))        # malformed pose
         p['uav_pose'].publish(messages.pose_stamped(later, ok3))       # wrong TTI
         p['target_odom'].publish(messages.odometry(now, ok3, [math.inf, 0.0, 0.0]))
+        p['target_odom'].publish(messages.odometry(later, ok3, ok3))
         for velocity, k_max in (([math.nan, 0, 0], 1), ([math.inf, 0, 0], 1),
                                 ([1e6, 0, 0], 1), ([0, 0, 0], 0), ([0, 0, 0], 11),
                                 ([0, 0, 0], 2.5)):
@@ -108,6 +117,12 @@ class Rogue(Node):
         p['channel_ack'].publish(messages.ack_message(later, math.inf, [False], 1))
         p['uav_subsamples'].publish(messages.pose_array(now, [ok3] * (self.L - 1)))
         p['target_subsamples'].publish(messages.pose_array(now, [nan3] * self.L))
+        p['target_subsamples'].publish(messages.pose_array(later, [ok3] * self.L))
+        episode, n = self.tti_clock.split(k)
+        p['metrics_tti'].publish(messages.diagnostic_array(          # names another TTI
+            now, 'tti', '', {'episode': episode + 1, 'tti': n}))
+        p['metrics_tti'].publish(messages.diagnostic_array(
+            later, 'tti', '', dict(zip(('episode', 'tti'), self.tti_clock.split(k + 7)))))
         self.sent += 1
 
 
@@ -127,8 +142,8 @@ def test_bad_input_is_rejected_counted_and_the_run_stays_exact(ros_domain_id):
     rejected = {role: {k: a['rejected'] for k, a in node.accounting.items()}
                 for role, node in run.nodes.items()}
     assert rejected['sim_clock']['done'] > 0
-    assert rejected['uav']['open'] > 0 and rejected['uav']['channel_command'] > 0
-    assert rejected['target']['open'] > 0
+    assert rejected['uav']['channel_command'] > 0
+    assert rejected['target']['metrics_tti'] > 0
     assert rejected['channel']['uav_pose'] > 0 and rejected['channel']['bs_command'] >= 7
     assert rejected['bs_agent']['uav_pose'] > 0 and rejected['bs_agent']['target_odom'] > 0
     assert rejected['bs_agent']['channel_ack'] > 0

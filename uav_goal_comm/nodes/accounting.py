@@ -3,20 +3,22 @@ publisher topic, what it accepted and rejected per subscription topic) and the a
 finds messages lost inside the emulation.
 
 Inside the emulation every lock-step topic carries exactly one legitimate message per TTI
-from its publisher to each of its subscribers, so over a run each subscriber must have
-accepted exactly what the publishers of the topic sent. ``dropped`` is the shortfall
-(sent - accepted) per (topic, subscriber); any dropped message -- other than the emulated
-radio loss, which is a field of channel/ack, not a missing message -- fails the run.
+(sim/done: one per run) from its publisher to each of its subscribers, so over a run each
+subscriber must have accepted exactly what the publishers of the topic sent. ``dropped`` is
+the shortfall (sent - accepted) per (topic, subscriber); any dropped message -- other than
+the emulated radio loss, which is a field of channel/ack, not a missing message -- fails the
+run.
 """
 
 from __future__ import annotations
 
 from . import protocol
 
-#: the topics with one message per TTI from each publisher to each subscriber (audited);
+#: the topics with one message per TTI (sim/done: per run) from each publisher to each
+#: subscriber (audited);
 #: sim/ready (repeated heartbeats) and sim/status (a handshake) are counted but not audited
-AUDITED = ('open', 'done', 'uav_pose', 'target_odom', 'bs_command', 'channel_command',
-           'channel_ack', 'uav_subsamples', 'target_subsamples')
+AUDITED = ('done', 'uav_pose', 'target_odom', 'bs_command', 'channel_command',
+           'channel_ack', 'uav_subsamples', 'target_subsamples', 'metrics_tti')
 
 #: name of the DiagnosticStatus that carries a node's ledger on the diagnostics topic
 STATUS_NAME = 'message accounting'

@@ -4,7 +4,8 @@ For TTI k it takes the UAV pose (uav/pose) and the target pose with its velocity
 (target/odom) at the TTI start, builds the same ``Observation`` the core env builds
 (previous_* from what it sent in TTI k-1 and from that TTI's ACK/NACK), asks the policy and
 publishes the command (bs/command: velocity, K_max). It then waits for the ACK/NACK of TTI k
-(channel/ack), which the next observation needs.
+(channel/ack), which the next observation needs. The target may run ahead: target/odom is
+taken for up to protocol.TARGET_LEAD_TTIS TTIs.
 """
 
 from __future__ import annotations
@@ -51,33 +52,30 @@ class BsAgentNode(Participant):
         self.subscription('uav_pose', PoseStamped, self._on_uav_pose)
         self.subscription('target_odom', Odometry, self._on_target_odom)
         self.subscription('channel_ack', DiagnosticArray, self._on_ack)
-        self.inbox = protocol.Inbox(('uav_pose', 'target_odom', 'channel_ack'))
-        self._expect_poses(0)
+        self.inbox = protocol.Inbox(('uav_pose', 'target_odom', 'channel_ack'),
+                                    {'target_odom': protocol.TARGET_LEAD_TTIS})
+        self.k = 0  # the TTI to act on next
+        self.inbox.expect('uav_pose', 0)
+        self.inbox.expect('target_odom', 0)
         self.sent: tuple[np.ndarray, int] | None = None  # (velocity (1, 3), K_max) of TTI k
 
-    def _expect_poses(self, k: int) -> None:
-        self.inbox.expect('uav_pose', k)
-        self.inbox.expect('target_odom', k)
-        self.inbox.expect('channel_ack', None)
-
     def _on_uav_pose(self, msg: PoseStamped) -> None:
-        k = self.take('uav_pose', msg.header,
-                       lambda: messages.position_of(msg.pose, 'uav/pose'))
-        if k is not None and self.inbox.ready('uav_pose', 'target_odom'):
-            self._act(k)
+        if self.take('uav_pose', msg.header,
+                     lambda: messages.position_of(msg.pose, 'uav/pose')) is not None:
+            self._try_act()
 
     def _on_target_odom(self, msg: Odometry) -> None:
-        k = self.take('target_odom', msg.header, lambda: (
-            messages.position_of(msg.pose.pose, 'target/odom'), messages.odometry_velocity(msg)))
-        if k is not None and self.inbox.ready('uav_pose', 'target_odom'):
-            self._act(k)
+        if self.take('target_odom', msg.header, lambda: (
+                messages.position_of(msg.pose.pose, 'target/odom'),
+                messages.odometry_velocity(msg))) is not None:
+            self._try_act()
 
     def _on_ack(self, msg: DiagnosticArray) -> None:
         k = self.take('channel_ack', msg.header,
-                       lambda: messages.parse_ack(msg, self.scenario.k_cap))
+                      lambda: messages.parse_ack(msg, self.scenario.k_cap))
         if k is None:
             return
-        ack = self.inbox.values['channel_ack']
+        ack = self.inbox.value('channel_ack')
         velocity, k_max = self.sent
         if ack['k_max'] != k_max:
             self.get_logger().error(f'channel/ack of TTI {k} reports K_max {ack["k_max"]}, '
@@ -85,8 +83,14 @@ class BsAgentNode(Participant):
         self.previous_velocity = velocity
         self.previous_k_max = np.array([k_max], dtype=np.int64)
         self.previous_decode = np.array([ack['decode_time_s']])
-        self._expect_poses(k + 1)
-        self.done(k)
+        self.inbox.expect('channel_ack', None)
+        self.closed(k)
+        self._try_act()
+
+    def _try_act(self) -> None:
+        # TTI k needs its two poses and the ACK of TTI k - 1 (closed)
+        if self.progress_k == self.k and self.inbox.ready('uav_pose', 'target_odom'):
+            self._act(self.k)
 
     def _act(self, k: int) -> None:
         n = k % self.tti_clock.episode_ttis
@@ -96,8 +100,8 @@ class BsAgentNode(Participant):
             self.previous_decode = np.full(1, np.inf)
             if hasattr(self.policy, 'reset'):
                 self.policy.reset(1)
-        uav = self.inbox.values['uav_pose'][None, :]
-        target_position, target_velocity = self.inbox.values['target_odom']
+        uav = self.inbox.value('uav_pose')[None, :]
+        target_position, target_velocity = self.inbox.value('target_odom')
         target = target_position[None, :]
         observation = Observation(target - uav, uav, target, n, self.previous_velocity,
                                   self.previous_k_max, self.previous_decode,
@@ -113,8 +117,9 @@ class BsAgentNode(Participant):
                         f'at TTI {k}: {exc}')
             return
         self.sent = (velocity.copy(), k_max)
-        self.inbox.expect('uav_pose', None)
-        self.inbox.expect('target_odom', None)
+        self.k = k + 1
+        self.inbox.expect('uav_pose', k + 1)
+        self.inbox.expect('target_odom', k + 1)
         self.inbox.expect('channel_ack', k)
         self.command_pub.publish(messages.twist_stamped(self.tti_clock.stamp_ns(k),
                                                         velocity[0], k_max))

@@ -58,8 +58,8 @@ class ChannelNode(Participant):
             self.velocity_high_mps, self.k_cap))
 
     def _transmit(self, k: int) -> None:
-        position = self.inbox.values['uav_pose']
-        velocity, k_max = self.inbox.values['bs_command']
+        position = self.inbox.value('uav_pose')
+        velocity, k_max = self.inbox.value('bs_command')
         outcome = self.channel.transmit(position[None, :], np.array([k_max], dtype=np.int64))
         repetition = outcome.repetition
         decode_time_s = float(repetition.decode_time_s[0])
@@ -69,7 +69,7 @@ class ChannelNode(Participant):
         self.ack_pub.publish(messages.ack_message(ns, decode_time_s,
                                                   repetition.ack[0][sent].tolist(), k_max))
         self._expect(k + 1)
-        self.done(k)
+        self.closed(k)
 
 
 def main(args=None) -> int:

@@ -226,9 +226,9 @@ class SimNode(Node):
 
 class Participant(SimNode):
     """A node the clock waits for: it announces itself on sim/ready once all its endpoints
-    have matched (and keeps sending it as a heartbeat during the run), reports sim/done for
-    every TTI it has consumed (with its final ledger after the last), and stops on
-    sim/status or when the clock falls silent."""
+    have matched and keeps sending it during the run as a heartbeat stamped with its
+    progress (the TTI it works on next); after its last TTI it sends its final ledger and
+    sim/done; it stops on sim/status or when the clock falls silent."""
 
     def __init__(self, node_name: str | None = None, **kwargs):
         overrides = list(kwargs.pop('parameter_overrides', None) or [])
@@ -238,6 +238,7 @@ class Participant(SimNode):
         super().__init__(node_name, parameter_overrides=overrides, **kwargs)
         self.started = False
         self.total_ttis: int | None = None  # from the clock's 'running' status
+        self.progress_k = 0  # the TTI this node works on next (all before it are consumed)
         self.ready_pub = self.publisher('ready', Header, messages.OBSERVER_QOS)
         self.done_pub = self.publisher('done', Header)
         self.subscription('status', DiagnosticArray, self._on_status)
@@ -288,12 +289,18 @@ class Participant(SimNode):
         self.accept(key)
         return k
 
-    def done(self, k: int) -> None:
-        ns = self.tti_clock.stamp_ns(k)
+    def closed(self, k: int) -> None:
+        """This node has consumed (and sent) everything of TTI k."""
+        self.progress_k = k + 1
+        if self.progress_k == self.total_ttis:
+            self._done()
+
+    def _done(self) -> None:
+        # every lock-step message of this node is sent and consumed: sim/done (the clock ends
+        # the run when all five are in), then the final ledger, which counts it
+        ns = self.tti_clock.stamp_ns(self.total_ttis - 1)
         self.done_pub.publish(Header(stamp=messages.stamp(ns), frame_id=self.role))
-        if self.total_ttis is not None and k == self.total_ttis - 1:
-            # every lock-step message of this node is sent and consumed: the final ledger
-            self.publish_accounting(ns)
+        self.publish_accounting(ns)
 
     def _on_watchdog(self) -> None:
         if self.finished.done():
@@ -311,7 +318,9 @@ class Participant(SimNode):
         now = time.monotonic()
         if now - self._heartbeat_s >= HEARTBEAT_PERIOD_S:  # 'alive' for the clock
             self._heartbeat_s = now
-            self.ready_pub.publish(Header(frame_id=protocol.ready_text(self._ready_info)))
+            self.ready_pub.publish(Header(
+                stamp=messages.stamp(self.tti_clock.stamp_ns(self.progress_k)),
+                frame_id=protocol.ready_text(self._ready_info)))
         if clock_publishers == 0:  # it was matched when it announced the start
             self.finish(EXIT_ABORTED, 'sim_clock disappeared (no publisher on '
                         f'{protocol.TOPICS["status"].name}); stopping')
@@ -342,6 +351,8 @@ class Participant(SimNode):
             self._clock_heard_s = time.monotonic()
             self.mark_run_start()
             self.on_start()
+            if self.progress_k == total:  # (its inputs came before the status)
+                self._done()
         elif text == 'finished':
             self.accept('status')
             self.finish(0, f'run finished: {status.values and status.values[0].value}')

@@ -2,19 +2,21 @@
 seeded, randomized bad messages. Not part of the simulation: the clock does not wait for it.
 
 While the run is in progress (from the clock's 'running' status to 'finished'), on every TTI
-k that the clock opens it publishes ``messages_per_tti`` messages drawn from a generator
-seeded with (``seed``, k), each on a random input topic and of a random kind:
+k that the uav opens (its uav/pose of TTI k) it publishes ``messages_per_tti`` messages drawn
+from a generator seeded with (``seed``, k), each on a random input topic and of a random
+kind:
 
 - ``malformed``: the current TTI's stamp with content every receiver must refuse (NaN or
   infinite numbers, wrong pose counts, K_max 0 / above the cap / fractional, a velocity
   outside the action set, a negative or late decode time, channel/ack values that are
-  missing, unparsable or inconsistent, unknown roles on sim/done, unknown or empty
-  sim/status, unparsable sim/ready);
-- ``stamp``: otherwise plausible content stamped off the TTI grid, for an already closed TTI,
-  past the end of the run, with a negative time or a non-normalized (sec, nanosec);
-- ``replay``: an exact copy of a legitimate message seen earlier in the run (a closed TTI,
-  or a 'running' status) -- and, with probability ``duplicate_probability`` per legitimate
-  message, an immediate duplicate of it (same TTI);
+  missing, unparsable or inconsistent, a metrics/tti naming another TTI than its stamp,
+  unknown roles on sim/done, unknown or empty sim/status, unparsable sim/ready);
+- ``stamp``: otherwise plausible content stamped off the TTI grid, for a TTI every receiver
+  has closed, past the end of the run, with a negative time or a non-normalized
+  (sec, nanosec);
+- ``replay``: an exact copy of a legitimate message seen earlier in the run (of a TTI every
+  receiver has closed, or a 'running' status) -- and, with probability
+  ``duplicate_probability`` per legitimate message, an immediate duplicate of it (same TTI);
 - ``type_confusion``: a message of another type on the topic's name (DDS does not match
   it: the fuzzer counts how many readers matched it, expected 0).
 
@@ -23,7 +25,7 @@ raises on those; the participants drop them first): every timer of the graph run
 steady clock and every stamp comes from the TTI index, so sim time is never trusted.
 
 What it never sends: a well-formed message for the current TTI from an impostor (e.g. a
-finite pose stamped t_k, a valid 'finished' status, a sim/done of a real role for the open
+finite pose stamped t_k, a valid 'finished' status, a sim/done of a real role for the last
 TTI). rclpy 7.1.6 exposes no publisher identity per message, so such a message cannot be
 told from a legitimate one (SROS2 / DDS security is the answer; see the README).
 
@@ -69,10 +71,11 @@ from .common import WATCHDOG_PERIOD_S
 
 #: input topics of the graph (subscribed by a node) and their message types
 INPUT_TOPICS = {
-    'open': Header, 'ready': Header, 'done': Header, 'status': DiagnosticArray,
+    'ready': Header, 'done': Header, 'status': DiagnosticArray,
     'uav_pose': PoseStamped, 'target_odom': Odometry, 'bs_command': TwistStamped,
     'channel_command': TwistStamped, 'channel_ack': DiagnosticArray,
     'uav_subsamples': PoseArray, 'target_subsamples': PoseArray,
+    'metrics_tti': DiagnosticArray,  # the target's credit
     'diagnostics': DiagnosticArray,  # the ledgers the metrics node collects
 }
 #: topics whose legitimate messages the fuzzer records for replays
@@ -119,7 +122,9 @@ class FuzzerNode(SimNode):
         self.legit: dict[str, list[tuple[int, bytes]]] = defaultdict(list)
         self._own = Counter()  # serialized messages this node published and will hear back
         self.running = False
-        self.open_k = -1
+        self.open_k = -1  # the TTI the uav opened last
+        #: per topic, the last TTI seen (observing the topics that say who closed what)
+        self.last_seen: dict[str, int] = {}
         self.fuzzed_ttis = 0
         self._observed = 0
         self.unmatched_skipped = 0
@@ -198,8 +203,9 @@ class FuzzerNode(SimNode):
         memory = self.legit[key]
         memory.append((k, raw))
         del memory[:-REPLAY_MEMORY]
-        # the clock opens TTIs in order (a fuzzer started late takes the first it sees)
-        if key == 'open' and (self.open_k < 0 or k == self.open_k + 1):
+        self.last_seen[key] = max(k, self.last_seen.get(key, -1))
+        # the uav opens TTIs in order (a fuzzer started late takes the first it sees)
+        if key == 'uav_pose' and (self.open_k < 0 or k == self.open_k + 1):
             self.open_k = k
             self._fuzz(k)
         self._observed += 1
@@ -214,6 +220,13 @@ class FuzzerNode(SimNode):
             self.running = False
             self.finish(0, f'run ended ({text[:60]}); fuzzed {self.fuzzed_ttis} TTIs, sent '
                         f'{self.total_sent()} messages')
+
+    def closed_ttis(self) -> int:
+        """TTIs 0 .. n - 1 are closed for every receiver: metrics published their record, the
+        bs_agent acted on the next TTI (it had the ACK), the target flew past the credit."""
+        seen = self.last_seen.get
+        return max(0, min(seen('metrics_tti', -1) + 1, seen('bs_command', -1),
+                          seen('target_odom', -1) + 1 - protocol.TARGET_LEAD_TTIS))
 
     def _fuzzing(self, k: int) -> bool:
         if not self.running or k < 0 or self.finished.done():
@@ -272,10 +285,11 @@ class FuzzerNode(SimNode):
 
     def _replay(self, key: str, k: int, rng) -> None:
         """An exact copy of a legitimate message of a closed TTI (or the 'running' status)."""
-        old = [raw for j, raw in self.legit[key] if j < k or key == 'status']
+        closed = min(k, self.closed_ttis())
+        old = [raw for j, raw in self.legit[key] if j < closed or key == 'status']
         if not old:
             key = 'status' if self.legit['status'] else key
-            old = [raw for j, raw in self.legit[key] if j < k or key == 'status']
+            old = [raw for j, raw in self.legit[key] if j < closed or key == 'status']
         if old:
             self._publish_raw(key, old[int(rng.integers(len(old)))], 'replay')
 
@@ -289,8 +303,9 @@ class FuzzerNode(SimNode):
         self.sent[key]['type_confusion'] += 1
 
     def _bad_stamp(self, k: int, rng):
-        """A stamp no receiver may take for the open TTI k: ns, or a raw Time."""
+        """A stamp no receiver may take while the uav is at TTI k: ns, or a raw Time."""
         tti = self.tti_clock.tti_ns
+        k = min(k, self.closed_ttis())  # TTIs before it are closed for every receiver
         choice = int(rng.integers(5))
         if choice == 0:  # off the TTI grid, near t_k
             return self.tti_clock.stamp_ns(k) + int(rng.integers(1, tti))
@@ -320,17 +335,25 @@ class FuzzerNode(SimNode):
 
     def _message(self, key: str, ns, rng, malformed: bool):
         ns = ns if isinstance(ns, int) else 0
-        if key in ('open', 'done'):
+        if key == 'done':
             roles = ('intruder', '', 'UAV', 'uav ', protocol.CLOCK, 'metrics/', 'fuzzer')
-            if key == 'done' and (malformed or rng.random() < 0.5):
+            if malformed or rng.random() < 0.5:
                 role = roles[int(rng.integers(len(roles)))]
-            elif key == 'done':
+            else:  # a real role, but not at the last TTI (the fuzzing stops before it)
                 role = protocol.PARTICIPANTS[int(rng.integers(len(protocol.PARTICIPANTS)))]
-            else:
-                role = 'fuzz'
-            if key == 'open' and malformed:  # no content to spoil: an off-grid stamp
-                ns += int(rng.integers(1, self.tti_clock.tti_ns))
             return messages.header(ns, frame_id=role)
+        if key == 'metrics_tti':
+            episode, n = self.tti_clock.split(max(ns, 0) // self.tti_clock.tti_ns)
+            values = {'episode': episode, 'tti': n}
+            if malformed:
+                choice = int(rng.integers(3))
+                if choice == 0:
+                    values = {'episode': episode + 1 + int(rng.integers(5)), 'tti': n}
+                elif choice == 1:
+                    values = {'tti': n}
+                else:
+                    values = {'episode': 'one', 'tti': n}
+            return messages.diagnostic_array(ns, 'tti', 'fuzz', values)
         if key == 'ready':
             texts = ('', 'uav', '|'.join(['intruder'] * 5), 'uav|uav|/|0' + '|x' * 3,
                      'x' * int(rng.integers(1, 500)))

@@ -3,8 +3,9 @@
 For TTI k it takes the UAV and target sub-sample positions (uav/subsamples,
 target/subsamples) and the downlink outcome (channel/ack), computes the L distances and the
 reward R = V(d) at the TTI end exactly as the core env does, and publishes them
-(metrics/tti). At the end of every episode it publishes the episode's success probability
-for every d_th and the running mean (metrics/episode). With ``output_dir`` it writes every
+(metrics/tti, also the target's credit to go ahead). At the end of every episode it
+publishes the episode's success probability for every d_th and the running mean
+(metrics/episode). With ``output_dir`` it writes every
 TTI to ``ttis.jsonl`` and, when the run finishes, ``summary.json``.
 """
 
@@ -67,7 +68,7 @@ class MetricsNode(Participant):
                                        buffering=1)
             except OSError as exc:
                 raise StartupError(f'cannot write to output_dir {output_dir!r}: {exc}') from None
-        self.tti_pub = self.publisher('metrics_tti', DiagnosticArray, messages.OBSERVER_QOS)
+        self.tti_pub = self.publisher('metrics_tti', DiagnosticArray)
         self.episode_pub = self.publisher('metrics_episode', DiagnosticArray,
                                           messages.OBSERVER_QOS)
         self.subscription('uav_subsamples', PoseArray, self._on_uav)
@@ -77,7 +78,9 @@ class MetricsNode(Participant):
                           messages.OBSERVER_QOS)
         self.ledgers: dict[str, dict] = {}  # role -> the latest ledger it published
         self._finishing = None  # (exit code, reason, deadline) while waiting for ledgers
-        self.inbox = protocol.Inbox(('uav_subsamples', 'target_subsamples', 'channel_ack'))
+        # the target may be TARGET_LEAD_TTIS ahead of this node, and the chain with it
+        slots = ('uav_subsamples', 'target_subsamples', 'channel_ack')
+        self.inbox = protocol.Inbox(slots, {s: protocol.TARGET_LEAD_TTIS for s in slots})
         self._expect(0)
         #: every TTI's record (what ttis.jsonl holds), for tests and the summary
         self.records: list[dict] = []
@@ -94,14 +97,12 @@ class MetricsNode(Participant):
             self.inbox.expect(slot, k)
 
     def _take(self, key: str, header, parse) -> None:
-        k = self.take(key, header, parse)
-        if k is None:
+        if self.take(key, header, parse) is None:
             return
-        if self.inbox.ready():
-            # everything of TTI k is consumed: report it first, so that the clock can open
-            # TTI k + 1 while this node computes (its callbacks still run one at a time)
-            self.done(k)
+        while self.inbox.ready():  # (the next TTIs may be in already)
+            k = self.progress_k
             self._close(k)
+            self.closed(k)
 
     def _on_uav(self, msg: PoseArray) -> None:
         self._take('uav_subsamples', msg.header, lambda: messages.pose_array_positions(
@@ -135,11 +136,18 @@ class MetricsNode(Participant):
 
     def _close(self, k: int) -> None:
         episode, n = self.tti_clock.split(k)
-        uav = self.inbox.values['uav_subsamples']
-        target = self.inbox.values['target_subsamples']
-        ack = self.inbox.values['channel_ack']
+        uav = self.inbox.value('uav_subsamples')
+        target = self.inbox.value('target_subsamples')
+        ack = self.inbox.value('channel_ack')
         distances = subsample_distances(uav[None], target[None])[0]
         reward = float(distance_value(distances[-1:], self.d_th)[0])
+        ns = self.tti_clock.stamp_ns(k)
+        # first: it is the target's credit to go ahead
+        self.tti_pub.publish(messages.diagnostic_array(ns, 'tti', f'episode {episode} TTI {n}', {
+            'episode': episode, 'tti': n, 'distance_m': protocol.float_text(distances[-1]),
+            'reward': protocol.float_text(reward), 'decoded': ack['decoded'],
+            'transmissions': ack['transmissions'],
+            'tracked': bool(distances[-1] <= self.d_th)}))
         self._episode_distances[n] = distances
         self._reward_sum += reward
         self._transmissions += ack['transmissions']
@@ -153,12 +161,6 @@ class MetricsNode(Participant):
         self.records.append(record)
         if self._ttis_file is not None:
             self._ttis_file.write(json.dumps(record) + '\n')
-        ns = self.tti_clock.stamp_ns(k)
-        self.tti_pub.publish(messages.diagnostic_array(ns, 'tti', f'episode {episode} TTI {n}', {
-            'episode': episode, 'tti': n, 'distance_m': protocol.float_text(distances[-1]),
-            'reward': protocol.float_text(reward), 'decoded': ack['decoded'],
-            'transmissions': ack['transmissions'],
-            'tracked': bool(distances[-1] <= self.d_th)}))
         if n == self.N - 1:
             self._close_episode(episode, ns)
         self._expect(k + 1)

@@ -4,21 +4,29 @@ Time base. TTI k of a run (k = 0, 1, ... over all episodes; episode e = k // N, 
 episode n = k % N) starts at sim time t_k = k T. Every message that belongs to TTI k carries
 t_k in its header stamp, so a stamp alone names the episode and the TTI.
 
-One TTI k, in causal order (each arrow is one RELIABLE/KEEP_ALL topic):
+A causal lock-step: no barrier per TTI. Each node acts as soon as its inputs of the TTI are
+in (each arrow is one RELIABLE/KEEP_ALL topic):
 
-  sim_clock --/clock (t_k), sim/open(t_k)--> uav, target
-  uav       (n == 0: reset)  --uav/pose--> bs_agent, channel
-  target    (n == 0: reset)  --target/odom--> bs_agent
-            flies the TTI --target/subsamples--> metrics
-  bs_agent  poses (+ the ACK of TTI k-1) -> Observation -> policy --bs/command--> channel
-  channel   core channel draw --channel/command (decode time)--> uav, --channel/ack--> bs, metrics
-  uav       flies the TTI --uav/subsamples--> metrics
-  metrics   distances, V(d), success --metrics/tti (, metrics/episode)-->
-  every participant, when it has consumed all of TTI k: --sim/done(t_k)--> sim_clock
+  uav       (on 'running', and after flying TTI k-1; n == 0: reset first)
+            --uav/pose(k)--> bs_agent, channel
+  target    TTI k while k < (last TTI metrics closed) + 1 + TARGET_LEAD_TTIS
+            --target/odom(k)--> bs_agent, --target/subsamples(k)--> metrics
+  bs_agent  pose(k) + odom(k) (+ the ACK of TTI k-1) -> Observation -> policy
+            --bs/command(k)--> channel
+  channel   pose(k) + command(k): core channel draw --channel/command(k) (decode time)--> uav,
+            --channel/ack(k)--> bs_agent, metrics
+  uav       flies TTI k --uav/pose(k+1)--> (the next TTI), --uav/subsamples(k)--> metrics
+  metrics   subsamples(k) x 2 + ack(k): distances, V(d), success --metrics/tti(k)--> target
+            (its credit), ttis.jsonl (, metrics/episode)
 
-sim_clock opens TTI k + 1 only after all five participants reported done for TTI k, so no
-message of TTI k + 1 exists before every message of TTI k has been consumed: each node
-expects exactly one stamp per input topic at any time and rejects every other stamp.
+8 publications and 10 deliveries per TTI. The UAV's end-of-TTI pose is the next TTI's start;
+the target (which depends on nothing) runs at most TARGET_LEAD_TTIS ahead of metrics, which
+bounds every queue: a node holds at most TARGET_LEAD_TTIS messages per input, of the TTIs
+it expects next, and rejects every other stamp. sim_clock is off the critical path: it starts
+the run ('running' on sim/status) once every participant has matched, learns each one's
+progress from the stamp of its sim/ready heartbeat (the TTI it works on next), publishes
+/clock at that pace, judges liveness and stalls, and ends the run ('finished') when all five
+have sent sim/done -- once per run, after their last TTI, with their final ledger.
 """
 
 from __future__ import annotations
@@ -54,17 +62,18 @@ class Topic(NamedTuple):
 #: Every topic of the graph: the single source for the match checks and for the topic table
 #: in docs/ros_graph.md.
 TOPICS = {
-    'clock': Topic('/clock', 'rosgraph_msgs/msg/Clock', (CLOCK,), (), 'sim time t_k'),
-    'open': Topic('sim/open', 'std_msgs/msg/Header', (CLOCK,), ('uav', 'target'),
-                  'opens TTI k: stamp = t_k'),
+    'clock': Topic('/clock', 'rosgraph_msgs/msg/Clock', (CLOCK,), (),
+                   'sim time: t of the slowest participant, every 0.25 s (wall)'),
     'ready': Topic('sim/ready', 'std_msgs/msg/Header', PARTICIPANTS, (CLOCK,),
-                   'a participant has matched all its endpoints'),
+                   'a participant has matched all its endpoints; during the run its '
+                   'heartbeat, stamp = t of the TTI it works on next'),
     'done': Topic('sim/done', 'std_msgs/msg/Header', PARTICIPANTS, (CLOCK,),
-                  'a participant consumed all of TTI k'),
+                  'a participant consumed all of the last TTI (once per run)'),
     'status': Topic('sim/status', 'diagnostic_msgs/msg/DiagnosticArray', (CLOCK,),
                     PARTICIPANTS, 'run state: running / finished / aborted'),
     'uav_pose': Topic('uav/pose', 'geometry_msgs/msg/PoseStamped', ('uav',),
-                      ('bs_agent', 'channel'), 'UAV position at the start of TTI k'),
+                      ('bs_agent', 'channel'), 'UAV position at the start of TTI k (the end '
+                      'of TTI k-1)'),
     'target_odom': Topic('target/odom', 'nav_msgs/msg/Odometry', ('target',), ('bs_agent',),
                          'target position at the start of TTI k and its velocity over TTI k'),
     'bs_command': Topic('bs/command', 'geometry_msgs/msg/TwistStamped', ('bs_agent',),
@@ -79,7 +88,8 @@ TOPICS = {
                                ('target',), ('metrics',),
                                'target position at the L sub-samples of TTI k'),
     'metrics_tti': Topic('metrics/tti', 'diagnostic_msgs/msg/DiagnosticArray', ('metrics',),
-                         (), 'distance, V(d), decode outcome of TTI k'),
+                         ('target',), 'distance, V(d), decode outcome of TTI k (the '
+                         "target's credit)"),
     'metrics_episode': Topic('metrics/episode', 'diagnostic_msgs/msg/DiagnosticArray',
                              ('metrics',), (), 'per-episode and running success'),
     'diagnostics': Topic('diagnostics', 'diagnostic_msgs/msg/DiagnosticArray',
@@ -138,36 +148,66 @@ def ns_to_stamp(ns: int) -> tuple[int, int]:
 
 
 class Inbox:
-    """The inputs a node needs for its current TTI, one slot per input, filled once each.
+    """The inputs a node needs for the TTIs it expects next, one slot per input.
 
-    ``offer`` returns None when the message was taken, else the reason it was rejected
-    (wrong TTI, duplicate). Whatever arrives, the slots only ever hold messages of the
-    expected TTI, so the order in which callbacks run does not matter.
+    Slot ``s`` expecting TTI k with window w takes one message of each TTI k .. k + w - 1
+    (w = 1: exactly TTI k; w > 1 for inputs whose publisher may run ahead), in order: the only
+    stamp it takes is the one after the last it holds (k if it holds none), since one
+    publisher's RELIABLE messages arrive in the order sent. So a plausible message for a later
+    TTI is refused like one for an earlier TTI, as with w = 1. ``offer`` returns None when
+    the message was taken, else the reason it was rejected (wrong TTI, duplicate). Whatever
+    arrives, the slots only ever hold messages of the TTIs they expect, so the order in which
+    callbacks of different topics run does not matter.
     """
 
-    def __init__(self, slots: Iterable[str]):
+    def __init__(self, slots: Iterable[str], windows: dict[str, int] | None = None):
         self.slots = tuple(slots)
+        self.windows = {s: 1 for s in self.slots} | dict(windows or {})
         self.expected: dict[str, int | None] = {s: None for s in self.slots}
-        self.values: dict[str, object] = {}
+        self.held: dict[str, dict[int, object]] = {s: {} for s in self.slots}
 
     def expect(self, slot: str, k: int | None) -> None:
-        """Expect TTI k on ``slot`` (None: expect nothing) and clear what it held."""
+        """Expect TTI k (and the window after it) on ``slot`` (None: expect nothing); drop
+        what it held of earlier TTIs."""
         self.expected[slot] = k
-        self.values.pop(slot, None)
+        held = self.held[slot]
+        if k is None:
+            held.clear()
+        else:
+            for j in [j for j in held if j < k]:
+                del held[j]
 
     def offer(self, slot: str, k: int, value: object) -> str | None:
         want = self.expected[slot]
         if want is None:
             return f'stamped for TTI {k} while no message is expected on it'
-        if k != want:
-            return f'stamped for TTI {k}, expected TTI {want}'
-        if slot in self.values:
+        held = self.held[slot]
+        if k in held:
             return f'duplicate message for TTI {k}'
-        self.values[slot] = value
+        following = want + len(held)  # held is always want, want + 1, ...
+        if k != following:
+            return f'stamped for TTI {k}, expected TTI {following}'
+        if k >= want + self.windows[slot]:
+            return (f'stamped for TTI {k}, more than {self.windows[slot]} TTIs ahead of TTI '
+                    f'{want}')
+        held[k] = value
         return None
 
     def ready(self, *slots: str) -> bool:
-        return all(s in self.values for s in (slots or self.slots))
+        """Each of ``slots`` (default: all) holds its expected TTI."""
+        for s in slots or self.slots:
+            if self.expected[s] not in self.held[s]:
+                return False
+        return True
+
+    def value(self, slot: str):
+        """What ``slot`` holds for the TTI it expects (KeyError if nothing)."""
+        return self.held[slot][self.expected[slot]]
+
+    @property
+    def values(self) -> dict[str, object]:
+        """slot -> the value held for its expected TTI (slots that hold it)."""
+        return {s: self.held[s][self.expected[s]] for s in self.slots if self.ready(s)}
 
 
 def finite_vector(values, length: int, what: str) -> np.ndarray:

@@ -1,14 +1,15 @@
-"""sim_clock: the only publisher of /clock and the lock-step coordinator of the run.
+"""sim_clock: the only publisher of /clock; it starts, observes and ends the run.
 
 It waits until the five participants have announced (sim/ready) that all their endpoints
-have matched and that they built the same scenario, then opens TTI 0. It opens TTI k + 1
-(and advances /clock to t_{k+1}) only when every participant has reported sim/done for
-TTI k. A participant that vanishes from the graph or falls silent (no sim/ready heartbeat
-for ``liveness_timeout_s``: killed, even by SIGKILL, or hung), or a run that makes no
-progress for ``stall_timeout_s``, aborts the run with a message naming the participants
-concerned. During the run it republishes /clock every HEARTBEAT_PERIOD_S as its own sign
-of life, and if the metrics node is the one that died it writes the partial summary.json
-(``output_dir``) in its place.
+have matched and that they built the same scenario, then announces 'running' on sim/status.
+It is not on the per-TTI path (the participants run the causal lock-step of protocol.py): it
+learns every participant's progress from the stamp of its sim/ready heartbeat and publishes
+/clock at the pace of the slowest, every HEARTBEAT_PERIOD_S (also its own sign of life). When
+all five have sent sim/done after the last TTI it announces 'finished'. A participant that
+vanishes from the graph or falls silent (no heartbeat for ``liveness_timeout_s``: killed,
+even by SIGKILL, or hung), or a run that makes no progress for ``stall_timeout_s``, aborts
+the run with a message naming the participants concerned; if the metrics node is the one
+that died it writes the partial summary.json (``output_dir``) in its place.
 """
 
 from __future__ import annotations
@@ -51,13 +52,13 @@ class SimClockNode(SimNode):
         self.total_ttis = self.episodes * self.scenario.timing.episode_ttis
         self.clock_pub = self.create_publisher(Clock, protocol.TOPICS['clock'].name,
                                                messages.CLOCK_QOS)
-        self.open_pub = self.publisher('open', Header)
         self.status_pub = self.publisher('status', DiagnosticArray)
         self.subscription('ready', Header, self._on_ready, messages.OBSERVER_QOS)
         self.subscription('done', Header, self._on_done)
         self.ready: dict[str, protocol.ReadyInfo] = {}
         self.started = False
-        self.k = -1
+        self.k = -1  # the slowest participant's progress (the TTI it works on next)
+        self.progress: dict[str, int] = {}  # role -> its progress, from its heartbeats
         self.done_roles: set[str] = set()
         self.started_wall_s: float | None = None
         self.finished_wall_s: float | None = None
@@ -81,8 +82,24 @@ class SimClockNode(SimNode):
                 self.reject('ready', f'heartbeat {info} does not match the {info.role} '
                             f'that joined the run ({joined.namespace}/{joined.node_name})')
                 return
+            try:
+                k = self.tti_clock.index(messages.stamp_ns(msg))
+            except ValueError as exc:
+                self.reject('ready', f'heartbeat of {info.role}: {exc}')
+                return
+            if k > self.total_ttis:
+                self.reject('ready', f'heartbeat of {info.role} at TTI {k}, after the end of '
+                            f'the run ({self.total_ttis} TTIs)')
+                return
+            # (a heartbeat sent before the node's sim/done may arrive after it: not newer)
             self.accept('ready')
             self.last_heard[info.role] = time.monotonic()
+            if k > self.progress[info.role]:
+                self.progress[info.role] = k
+                slowest = min(self.progress.values())
+                if slowest > self.k:
+                    self.k = slowest
+                    self._progress_s = time.monotonic()
             return
         self.accept('ready')
         if info.fingerprint != self.fingerprint:
@@ -99,22 +116,13 @@ class SimClockNode(SimNode):
         self.get_logger().info(f'all participants matched; running {self.episodes} episodes '
                                f'x {self.scenario.timing.episode_ttis} TTIs')
         self.last_heard = {role: self.started_wall_s for role in protocol.PARTICIPANTS}
+        self.progress = {role: 0 for role in protocol.PARTICIPANTS}
+        self.k = 0
+        self._progress_s = self._pulse_s = self.started_wall_s
+        self.clock_pub.publish(Clock(clock=messages.stamp(0)))
         self.status_pub.publish(self._status('running', {'ttis': self.total_ttis}))
-        self._open(0)
 
-    # lock-step ------------------------------------------------------------------------
-
-    def _open(self, k: int) -> None:
-        self.k = k
-        self.done_roles = set()
-        self._progress_s = time.monotonic()
-        ns = self.tti_clock.stamp_ns(k)
-        # time advances first, then the TTI opens: a node usually sees /clock = t_k before
-        # sim/open (not guaranteed across topics; no node relies on it, stamps come from k).
-        # Publishing sim/open first measured no faster across processes.
-        self._pulse_s = self._progress_s
-        self.clock_pub.publish(Clock(clock=messages.stamp(ns)))
-        self.open_pub.publish(messages.header(ns, frame_id=''))
+    # the end ---------------------------------------------------------------------------
 
     def _on_done(self, msg: Header) -> None:
         try:
@@ -126,22 +134,22 @@ class SimClockNode(SimNode):
         if role not in protocol.PARTICIPANTS:
             self.reject('done', f'unknown participant {role!r}')
             return
-        if k != self.k or self.finished.done():
-            self.reject('done', f'{role} reported TTI {k}, the open TTI is {self.k}')
+        if not self.started or k != self.total_ttis - 1 or self.finished.done():
+            self.reject('done', f'{role} reported done at TTI {k}; the run ends with TTI '
+                        f'{self.total_ttis - 1}')
             return
         if role in self.done_roles:
-            self.reject('done', f'duplicate done from {role} for TTI {k}')
+            self.reject('done', f'duplicate done from {role}')
             return
         self.accept('done')
         self.done_roles.add(role)
+        self.progress[role] = self.total_ttis
         if len(self.done_roles) == len(protocol.PARTICIPANTS):
-            if k + 1 < self.total_ttis:
-                self._open(k + 1)
-            else:
-                self._end()
+            self._end()
 
     def _end(self) -> None:
         self.finished_wall_s = time.monotonic()
+        self.k = self.total_ttis - 1  # 'finished' is stamped with the last TTI
         ns = self.tti_clock.stamp_ns(self.total_ttis)
         self.clock_pub.publish(Clock(clock=messages.stamp(ns)))
         self.publish_accounting(self.tti_clock.stamp_ns(self.total_ttis - 1))  # final ledger
@@ -217,9 +225,9 @@ class SimClockNode(SimNode):
                        f'{names}', gone=silent)
             return
         if now - self._progress_s > self.stall_timeout_s:
-            waiting = [r for r in protocol.PARTICIPANTS if r not in self.done_roles]
+            waiting = [r for r in protocol.PARTICIPANTS if self.progress[r] == self.k]
             self.abort(f'TTI {self.k} did not close within stall_timeout_s = '
-                       f'{self.stall_timeout_s} s; no sim/done from {waiting}')
+                       f'{self.stall_timeout_s} s; stuck at it: {waiting}')
             # not gone=waiting: they are alive (the liveness check above passed), and metrics
             # writes its own partial summary on the abort; two writers would race
             return

@@ -1,6 +1,8 @@
 """target: the target trajectory (the core target model with B = 1 and its own stream).
 
-On sim/open for TTI k it publishes its pose at the TTI start with the velocity it will fly
+It depends on nothing, so from the start of the run it goes ahead on its own, at most
+protocol.TARGET_LEAD_TTIS TTIs ahead of the last TTI the metrics node closed (metrics/tti is
+its credit): for TTI k it publishes its pose at the TTI start with the velocity it will fly
 (target/odom), flies the TTI and publishes the L sub-sample positions (target/subsamples).
 At the first TTI of every episode it resets exactly as ``BatchEnv.reset()`` does (the
 stream continues; the reset draws the first velocity).
@@ -8,14 +10,15 @@ stream continues; the reset draws the first velocity).
 
 from __future__ import annotations
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Odometry
-from std_msgs.msg import Header
 
 from uav_goal_comm.core.rng import stream
 from uav_goal_comm.core.target import make_target
 
 from . import messages
+from . import protocol
 from .common import Participant
 from .common import run_node
 
@@ -31,29 +34,49 @@ class TargetNode(Participant):
         self.subsamples_writer = messages.PoseArrayWriter(
             self.scenario.timing.subsamples_per_tti)
         self.subsamples_pub = self.publisher('target_subsamples', PoseArray)
-        self.subscription('open', Header, self._on_open)
-        self.k = 0  # the TTI whose sim/open this node expects
+        self.subscription('metrics_tti', DiagnosticArray, self._on_credit)
+        self.inbox = protocol.Inbox(('metrics_tti',))
+        self.inbox.expect('metrics_tti', 0)
+        self.k = 0  # the next TTI to fly
+        self.lead_ttis = protocol.TARGET_LEAD_TTIS
 
-    def _on_open(self, msg: Header) -> None:
+    def on_start(self) -> None:
+        self._go_ahead()
+
+    def _go_ahead(self) -> None:
+        """Fly and publish every TTI up to the credit."""
+        limit = min(self.progress_k + self.lead_ttis, self.total_ttis)
+        while self.k < limit:
+            k = self.k
+            ns = self.tti_clock.stamp_ns(k)
+            if k % self.tti_clock.episode_ttis == 0:
+                self.target.reset()
+            self.odom_pub.publish(messages.odometry(ns, self.target.position_m[0],
+                                                    self.target.velocity_mps[0]))
+            subsamples = self.target.step()
+            self.subsamples_pub.publish(self.subsamples_writer.fill(ns, subsamples[0]))
+            self.k = k + 1
+
+    def _on_credit(self, msg: DiagnosticArray) -> None:
+        k = self.take('metrics_tti', msg.header, lambda: self._check_tti(msg))
+        if k is None:
+            return
+        self.inbox.expect('metrics_tti', k + 1)
+        self.closed(k)
+        if self.total_ttis is not None:
+            self._go_ahead()
+
+    def _check_tti(self, msg: DiagnosticArray) -> None:
+        """ValueError unless ``msg`` is the metrics record of the TTI its stamp names."""
+        k = self.tti_clock.index(messages.stamp_ns(msg.header))
+        values = messages.diagnostic_values(msg, 'tti')
         try:
-            k = self.tti_clock.index(messages.stamp_ns(msg))
-        except ValueError as exc:
-            self.reject('open', str(exc))
-            return
-        if k != self.k:
-            self.reject('open', f'stamped for TTI {k}, expected TTI {self.k}')
-            return
-        self.accept('open')
-        ns = self.tti_clock.stamp_ns(k)
-        if k % self.tti_clock.episode_ttis == 0:
-            self.target.reset()
-        self.odom_pub.publish(messages.odometry(ns, self.target.position_m[0],
-                                                self.target.velocity_mps[0]))
-        subsamples = self.target.step()
-        self.subsamples_pub.publish(self.subsamples_writer.fill(ns, subsamples[0]))
-        self.k = k + 1
-        self.done(k)
-
+            named = (int(values['episode']), int(values['tti']))
+        except (KeyError, ValueError) as exc:
+            raise ValueError(f'metrics/tti without a valid episode and tti: {exc}') from None
+        if named != self.tti_clock.split(k):
+            raise ValueError(f'metrics/tti stamped for TTI {k} names episode {named[0]} TTI '
+                             f'{named[1]}')
 
 def main(args=None) -> int:
     return run_node(TargetNode, args)

@@ -1,9 +1,10 @@
 """uav: the UAV kinematics (the core ``UavKinematics`` with B = 1).
 
-On sim/open for TTI k it publishes its position at the TTI start (uav/pose); when the
+When the run starts it publishes its position at the start of TTI 0 (uav/pose). When the
 downlink's verdict for TTI k arrives (channel/command: the command and its decode time,
-+inf if no repetition decoded) it flies the TTI and publishes the L sub-sample positions
-(uav/subsamples). At the first TTI of every episode it resets like ``BatchEnv.reset()``.
++inf if no repetition decoded) it flies the TTI and publishes its position at the end, which
+starts TTI k + 1 (uav/pose), then the L sub-sample positions of TTI k (uav/subsamples). At
+the first TTI of every episode it resets like ``BatchEnv.reset()``.
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ from geometry_msgs.msg import PoseArray
 from geometry_msgs.msg import PoseStamped
 from geometry_msgs.msg import TwistStamped
 import numpy as np
-from std_msgs.msg import Header
 
 from uav_goal_comm.core.kinematics import UavKinematics
 
@@ -35,60 +35,41 @@ class UavNode(Participant):
         self.subsamples_writer = messages.PoseArrayWriter(
             self.scenario.timing.subsamples_per_tti)
         self.subsamples_pub = self.publisher('uav_subsamples', PoseArray)
-        self.subscription('open', Header, self._on_open)
         self.subscription('channel_command', TwistStamped, self._on_command)
-        self.inbox = protocol.Inbox(('open', 'channel_command'))
-        self.inbox.expect('open', 0)
+        self.inbox = protocol.Inbox(('channel_command',))  # nothing expected before the start
 
-    def _index(self, key: str, header: Header) -> int | None:
-        try:
-            return self.tti_clock.index(messages.stamp_ns(header))
-        except ValueError as exc:
-            self.reject(key, str(exc))
-            return None
+    def on_start(self) -> None:
+        self._begin(0)
 
-    def _on_open(self, msg: Header) -> None:
-        k = self._index('open', msg)
-        if k is None:
-            return
-        problem = self.inbox.offer('open', k, msg)
-        if problem:
-            self.reject('open', problem)
-            return
-        self.accept('open')
-        self.inbox.expect('open', None)
+    def _begin(self, k: int) -> None:
+        """TTI k starts: reset at an episode's first TTI, expect its command, say where."""
         if k % self.tti_clock.episode_ttis == 0:
             self.uav.reset()
+        self.inbox.expect('channel_command', k)
         self.pose_pub.publish(messages.pose_stamped(self.tti_clock.stamp_ns(k),
                                                     self.uav.position_m[0]))
-        self.inbox.expect('channel_command', k)
 
     def _on_command(self, msg: TwistStamped) -> None:
-        k = self._index('channel_command', msg.header)
+        k = self.take('channel_command', msg.header, lambda: self._verdict(msg))
         if k is None:
             return
-        try:
-            velocity = protocol.finite_vector(messages.twist_linear(msg), 3, 'velocity_mps')
-            decode_time_s = msg.twist.angular.x
-            if math.isnan(decode_time_s) or not 0.0 <= decode_time_s:
-                raise ValueError(f'decode time {decode_time_s!r} s is not in [0, inf]')
-            if math.isfinite(decode_time_s) and decode_time_s > self.tti_s:
-                raise ValueError(f'decode time {decode_time_s!r} s is after the TTI end')
-        except ValueError as exc:
-            self.reject('channel_command', str(exc))
-            return
-        problem = self.inbox.offer('channel_command', k, msg)
-        if problem:
-            self.reject('channel_command', problem)
-            return
-        self.accept('channel_command')
+        velocity, decode_time_s = self.inbox.value('channel_command')
         subsamples = self.uav.step(velocity[None, :], np.array([decode_time_s]))
-        self.subsamples_pub.publish(self.subsamples_writer.fill(self.tti_clock.stamp_ns(k),
-                                                        subsamples[0]))
         self.inbox.expect('channel_command', None)
-        self.inbox.expect('open', k + 1)
-        self.done(k)
+        if k + 1 < self.total_ttis:
+            self._begin(k + 1)  # the next TTI's start first: it is on the critical path
+        self.subsamples_pub.publish(self.subsamples_writer.fill(self.tti_clock.stamp_ns(k),
+                                                                subsamples[0]))
+        self.closed(k)
 
+    def _verdict(self, msg: TwistStamped) -> tuple[np.ndarray, float]:
+        velocity = protocol.finite_vector(messages.twist_linear(msg), 3, 'velocity_mps')
+        decode_time_s = msg.twist.angular.x
+        if math.isnan(decode_time_s) or not 0.0 <= decode_time_s:
+            raise ValueError(f'decode time {decode_time_s!r} s is not in [0, inf]')
+        if math.isfinite(decode_time_s) and decode_time_s > self.tti_s:
+            raise ValueError(f'decode time {decode_time_s!r} s is after the TTI end')
+        return velocity, decode_time_s
 
 def main(args=None) -> int:
     return run_node(UavNode, args)
