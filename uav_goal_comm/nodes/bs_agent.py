@@ -19,6 +19,7 @@ import numpy as np
 from uav_goal_comm.core.actions import ActionSpace
 from uav_goal_comm.core.env import Observation
 
+from . import cdr
 from . import messages
 from . import protocol
 from .common import EXIT_ABORTED
@@ -49,8 +50,10 @@ class BsAgentNode(Participant):
         self.velocity_low_mps, self.velocity_high_mps = ActionSpace(
             self.scenario.actions).velocity_bounds_mps()
         self.command_pub = self.publisher('bs_command', TwistStamped)
-        self.subscription('uav_pose', PoseStamped, self._on_uav_pose)
-        self.subscription('target_odom', Odometry, self._on_target_odom)
+        self.command_writer = cdr.TWIST_STAMPED.writer(messages.twist_stamped(0, (0.0,) * 3,
+                                                                              1.0))
+        self.subscription('uav_pose', PoseStamped, self._on_uav_pose, raw=True)
+        self.subscription('target_odom', Odometry, self._on_target_odom, raw=True)
         self.subscription('channel_ack', DiagnosticArray, self._on_ack)
         self.inbox = protocol.Inbox(('uav_pose', 'target_odom', 'channel_ack'),
                                     {'target_odom': protocol.TARGET_LEAD_TTIS})
@@ -59,15 +62,16 @@ class BsAgentNode(Participant):
         self.inbox.expect('target_odom', 0)
         self.sent: tuple[np.ndarray, int] | None = None  # (velocity (1, 3), K_max) of TTI k
 
-    def _on_uav_pose(self, msg: PoseStamped) -> None:
-        if self.take('uav_pose', msg.header,
-                     lambda: messages.position_of(msg.pose, 'uav/pose')) is not None:
+    def _on_uav_pose(self, raw: bytes) -> None:
+        if self.take_raw('uav_pose', raw, cdr.POSE_STAMPED, lambda block: protocol.finite_vector(
+                block[0, :3], 3, 'uav/pose')) is not None:
             self._try_act()
 
-    def _on_target_odom(self, msg: Odometry) -> None:
-        if self.take('target_odom', msg.header, lambda: (
-                messages.position_of(msg.pose.pose, 'target/odom'),
-                messages.odometry_velocity(msg))) is not None:
+    def _on_target_odom(self, raw: bytes) -> None:
+        if self.take_raw('target_odom', raw, cdr.ODOMETRY, lambda block: (
+                protocol.finite_vector(block[0, :3], 3, 'target/odom'),
+                protocol.finite_vector(block[0, cdr.ODOMETRY_LINEAR], 3,
+                                       'target velocity'))) is not None:
             self._try_act()
 
     def _on_ack(self, msg: DiagnosticArray) -> None:
@@ -121,8 +125,9 @@ class BsAgentNode(Participant):
         self.inbox.expect('uav_pose', k + 1)
         self.inbox.expect('target_odom', k + 1)
         self.inbox.expect('channel_ack', k)
-        self.command_pub.publish(messages.twist_stamped(self.tti_clock.stamp_ns(k),
-                                                        velocity[0], k_max))
+        self.command_writer.block[0, :3] = velocity[0]
+        self.command_writer.block[0, 3] = k_max
+        self.command_pub.publish(self.command_writer.bytes(self.tti_clock.stamp_ns(k)))
 
 
 def main(args=None) -> int:

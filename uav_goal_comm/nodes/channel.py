@@ -18,6 +18,7 @@ from uav_goal_comm.core.actions import ActionSpace
 from uav_goal_comm.core.channel import DownlinkChannel
 from uav_goal_comm.core.rng import stream
 
+from . import cdr
 from . import messages
 from . import protocol
 from .common import Participant
@@ -35,8 +36,10 @@ class ChannelNode(Participant):
         self.k_cap = self.scenario.k_cap
         self.command_pub = self.publisher('channel_command', TwistStamped)
         self.ack_pub = self.publisher('channel_ack', DiagnosticArray)
-        self.subscription('uav_pose', PoseStamped, self._on_pose)
-        self.subscription('bs_command', TwistStamped, self._on_command)
+        self.command_writer = cdr.TWIST_STAMPED.writer(messages.twist_stamped(0, (0.0,) * 3,
+                                                                              0.0))
+        self.subscription('uav_pose', PoseStamped, self._on_pose, raw=True)
+        self.subscription('bs_command', TwistStamped, self._on_command, raw=True)
         self.inbox = protocol.Inbox(('uav_pose', 'bs_command'))
         self._expect(0)
 
@@ -44,18 +47,19 @@ class ChannelNode(Participant):
         self.inbox.expect('uav_pose', k)
         self.inbox.expect('bs_command', k)
 
-    def _take(self, key: str, header, parse) -> None:
-        k = self.take(key, header, parse)
+    def _take(self, key: str, raw: bytes, layout, parse) -> None:
+        k = self.take_raw(key, raw, layout, parse)
         if k is not None and self.inbox.ready():
             self._transmit(k)
 
-    def _on_pose(self, msg: PoseStamped) -> None:
-        self._take('uav_pose', msg.header, lambda: messages.position_of(msg.pose, 'uav/pose'))
+    def _on_pose(self, raw: bytes) -> None:
+        self._take('uav_pose', raw, cdr.POSE_STAMPED,
+                   lambda block: protocol.finite_vector(block[0, :3], 3, 'uav/pose'))
 
-    def _on_command(self, msg: TwistStamped) -> None:
-        self._take('bs_command', msg.header, lambda: protocol.check_command(
-            messages.twist_linear(msg), msg.twist.angular.x, self.velocity_low_mps,
-            self.velocity_high_mps, self.k_cap))
+    def _on_command(self, raw: bytes) -> None:
+        self._take('bs_command', raw, cdr.TWIST_STAMPED, lambda block: protocol.check_command(
+            block[0, :3], float(block[0, 3]), self.velocity_low_mps, self.velocity_high_mps,
+            self.k_cap))
 
     def _transmit(self, k: int) -> None:
         position = self.inbox.value('uav_pose')
@@ -64,7 +68,9 @@ class ChannelNode(Participant):
         repetition = outcome.repetition
         decode_time_s = float(repetition.decode_time_s[0])
         ns = self.tti_clock.stamp_ns(k)
-        self.command_pub.publish(messages.twist_stamped(ns, velocity, decode_time_s))
+        self.command_writer.block[0, :3] = velocity
+        self.command_writer.block[0, 3] = decode_time_s
+        self.command_pub.publish(self.command_writer.bytes(ns))
         sent = repetition.sent[0]
         self.ack_pub.publish(messages.ack_message(ns, decode_time_s,
                                                   repetition.ack[0][sent].tolist(), k_max))

@@ -157,9 +157,12 @@ class SimNode(Node):
         self._publishers_by_key[key] = pub
         return pub
 
-    def subscription(self, key: str, msg_type, callback, qos=messages.LOCKSTEP_QOS):
+    def subscription(self, key: str, msg_type, callback, qos=messages.LOCKSTEP_QOS,
+                     raw: bool = False):
+        """``raw``: the callback gets the serialized bytes (see cdr.py)."""
         self.accounting[key] = {'accepted': 0, 'rejected': 0}
-        sub = self.create_subscription(msg_type, protocol.TOPICS[key].name, callback, qos)
+        sub = self.create_subscription(msg_type, protocol.TOPICS[key].name, callback, qos,
+                                       raw=raw)
         self._subscriptions_by_key[key] = sub
         return sub
 
@@ -282,6 +285,21 @@ class Participant(SimNode):
         except ValueError as exc:
             self.reject(key, str(exc))
             return None
+        return self._offer(key, k, value)
+
+    def take_raw(self, key: str, raw: bytes, layout, parse, count: int = 1) -> int | None:
+        """``take`` for a message received as bytes of a cdr.Layout: ``parse(block)`` gets
+        its float64 block (count, doubles) and returns the value or raises ValueError."""
+        try:
+            ns, block = layout.decode(raw, protocol.TOPICS[key].name, count)
+            k = self.tti_clock.index(ns)
+            value = parse(block)
+        except ValueError as exc:
+            self.reject(key, str(exc))
+            return None
+        return self._offer(key, k, value)
+
+    def _offer(self, key: str, k: int, value) -> int | None:
         problem = self.inbox.offer(key, k, value)
         if problem:
             self.reject(key, problem)

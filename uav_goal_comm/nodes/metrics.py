@@ -26,6 +26,7 @@ from uav_goal_comm.core.reward import success_probability
 from uav_goal_comm.experiments.evaluate_cli import DEFAULT_THRESHOLDS_M
 
 from . import accounting
+from . import cdr
 from . import messages
 from . import protocol
 from .common import EXIT_ABORTED
@@ -71,8 +72,8 @@ class MetricsNode(Participant):
         self.tti_pub = self.publisher('metrics_tti', DiagnosticArray)
         self.episode_pub = self.publisher('metrics_episode', DiagnosticArray,
                                           messages.OBSERVER_QOS)
-        self.subscription('uav_subsamples', PoseArray, self._on_uav)
-        self.subscription('target_subsamples', PoseArray, self._on_target)
+        self.subscription('uav_subsamples', PoseArray, self._on_uav, raw=True)
+        self.subscription('target_subsamples', PoseArray, self._on_target, raw=True)
         self.subscription('channel_ack', DiagnosticArray, self._on_ack)
         self.subscription('diagnostics', DiagnosticArray, self._on_diagnostics,
                           messages.OBSERVER_QOS)
@@ -96,25 +97,26 @@ class MetricsNode(Participant):
         for slot in self.inbox.slots:
             self.inbox.expect(slot, k)
 
-    def _take(self, key: str, header, parse) -> None:
-        if self.take(key, header, parse) is None:
+    def _take(self, k: int | None) -> None:
+        if k is None:
             return
         while self.inbox.ready():  # (the next TTIs may be in already)
             k = self.progress_k
             self._close(k)
             self.closed(k)
 
-    def _on_uav(self, msg: PoseArray) -> None:
-        self._take('uav_subsamples', msg.header, lambda: messages.pose_array_positions(
-            msg, self.L, 'uav/subsamples'))
+    def _on_uav(self, raw: bytes) -> None:
+        self._take(self.take_raw('uav_subsamples', raw, cdr.POSE_ARRAY, lambda block: cdr.finite(
+            block[:, :3], 'uav/subsamples'), self.L))
 
-    def _on_target(self, msg: PoseArray) -> None:
-        self._take('target_subsamples', msg.header, lambda: messages.pose_array_positions(
-            msg, self.L, 'target/subsamples'))
+    def _on_target(self, raw: bytes) -> None:
+        self._take(self.take_raw('target_subsamples', raw, cdr.POSE_ARRAY,
+                                 lambda block: cdr.finite(block[:, :3], 'target/subsamples'),
+                                 self.L))
 
     def _on_ack(self, msg: DiagnosticArray) -> None:
-        self._take('channel_ack', msg.header,
-                   lambda: messages.parse_ack(msg, self.scenario.k_cap))
+        self._take(self.take('channel_ack', msg.header,
+                             lambda: messages.parse_ack(msg, self.scenario.k_cap)))
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         roles = (protocol.CLOCK,) + protocol.PARTICIPANTS

@@ -17,6 +17,7 @@ from nav_msgs.msg import Odometry
 from uav_goal_comm.core.rng import stream
 from uav_goal_comm.core.target import make_target
 
+from . import cdr
 from . import messages
 from . import protocol
 from .common import Participant
@@ -31,8 +32,9 @@ class TargetNode(Participant):
         # the constructor draws once, like BatchEnv's, before the first reset() draws again
         self.target = make_target(self.scenario, 1, stream(self.scenario.seed, 'target'))
         self.odom_pub = self.publisher('target_odom', Odometry)
-        self.subsamples_writer = messages.PoseArrayWriter(
-            self.scenario.timing.subsamples_per_tti)
+        self.odom_writer = cdr.ODOMETRY.writer(messages.odometry(0, (0.0,) * 3, (0.0,) * 3))
+        self.subsamples_writer = cdr.POSE_ARRAY.writer(messages.pose_array(
+            0, [(0.0, 0.0, 0.0)] * self.scenario.timing.subsamples_per_tti))
         self.subsamples_pub = self.publisher('target_subsamples', PoseArray)
         self.subscription('metrics_tti', DiagnosticArray, self._on_credit)
         self.inbox = protocol.Inbox(('metrics_tti',))
@@ -51,10 +53,13 @@ class TargetNode(Participant):
             ns = self.tti_clock.stamp_ns(k)
             if k % self.tti_clock.episode_ttis == 0:
                 self.target.reset()
-            self.odom_pub.publish(messages.odometry(ns, self.target.position_m[0],
-                                                    self.target.velocity_mps[0]))
+            block = self.odom_writer.block[0]
+            block[:3] = self.target.position_m[0]
+            block[cdr.ODOMETRY_LINEAR] = self.target.velocity_mps[0]
+            self.odom_pub.publish(self.odom_writer.bytes(ns))
             subsamples = self.target.step()
-            self.subsamples_pub.publish(self.subsamples_writer.fill(ns, subsamples[0]))
+            self.subsamples_writer.block[:, :3] = subsamples[0]
+            self.subsamples_pub.publish(self.subsamples_writer.bytes(ns))
             self.k = k + 1
 
     def _on_credit(self, msg: DiagnosticArray) -> None:

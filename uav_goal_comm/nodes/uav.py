@@ -18,6 +18,7 @@ import numpy as np
 
 from uav_goal_comm.core.kinematics import UavKinematics
 
+from . import cdr
 from . import messages
 from . import protocol
 from .common import Participant
@@ -32,10 +33,11 @@ class UavNode(Participant):
         self.uav = UavKinematics(self.scenario, 1)
         self.tti_s = self.scenario.timing.tti_s
         self.pose_pub = self.publisher('uav_pose', PoseStamped)
-        self.subsamples_writer = messages.PoseArrayWriter(
-            self.scenario.timing.subsamples_per_tti)
+        self.pose_writer = cdr.POSE_STAMPED.writer(messages.pose_stamped(0, (0.0, 0.0, 0.0)))
+        self.subsamples_writer = cdr.POSE_ARRAY.writer(messages.pose_array(
+            0, [(0.0, 0.0, 0.0)] * self.scenario.timing.subsamples_per_tti))
         self.subsamples_pub = self.publisher('uav_subsamples', PoseArray)
-        self.subscription('channel_command', TwistStamped, self._on_command)
+        self.subscription('channel_command', TwistStamped, self._on_command, raw=True)
         self.inbox = protocol.Inbox(('channel_command',))  # nothing expected before the start
 
     def on_start(self) -> None:
@@ -46,11 +48,11 @@ class UavNode(Participant):
         if k % self.tti_clock.episode_ttis == 0:
             self.uav.reset()
         self.inbox.expect('channel_command', k)
-        self.pose_pub.publish(messages.pose_stamped(self.tti_clock.stamp_ns(k),
-                                                    self.uav.position_m[0]))
+        self.pose_writer.block[0, :3] = self.uav.position_m[0]
+        self.pose_pub.publish(self.pose_writer.bytes(self.tti_clock.stamp_ns(k)))
 
-    def _on_command(self, msg: TwistStamped) -> None:
-        k = self.take('channel_command', msg.header, lambda: self._verdict(msg))
+    def _on_command(self, raw: bytes) -> None:
+        k = self.take_raw('channel_command', raw, cdr.TWIST_STAMPED, self._verdict)
         if k is None:
             return
         velocity, decode_time_s = self.inbox.value('channel_command')
@@ -58,13 +60,13 @@ class UavNode(Participant):
         self.inbox.expect('channel_command', None)
         if k + 1 < self.total_ttis:
             self._begin(k + 1)  # the next TTI's start first: it is on the critical path
-        self.subsamples_pub.publish(self.subsamples_writer.fill(self.tti_clock.stamp_ns(k),
-                                                                subsamples[0]))
+        self.subsamples_writer.block[:, :3] = subsamples[0]
+        self.subsamples_pub.publish(self.subsamples_writer.bytes(self.tti_clock.stamp_ns(k)))
         self.closed(k)
 
-    def _verdict(self, msg: TwistStamped) -> tuple[np.ndarray, float]:
-        velocity = protocol.finite_vector(messages.twist_linear(msg), 3, 'velocity_mps')
-        decode_time_s = msg.twist.angular.x
+    def _verdict(self, block: np.ndarray) -> tuple[np.ndarray, float]:
+        velocity = protocol.finite_vector(block[0, :3], 3, 'velocity_mps')
+        decode_time_s = float(block[0, 3])
         if math.isnan(decode_time_s) or not 0.0 <= decode_time_s:
             raise ValueError(f'decode time {decode_time_s!r} s is not in [0, inf]')
         if math.isfinite(decode_time_s) and decode_time_s > self.tti_s:

@@ -1,0 +1,115 @@
+"""The graph's fixed-layout messages as CDR bytes, read and written with numpy.
+
+rclpy turns every received message into Python message objects (a PoseArray of 10 poses is
+31 objects, ~0.1 ms here) and builds them field by field to publish; for the stamped
+geometry messages of the lock-step (PoseStamped, TwistStamped, Odometry, PoseArray) that was
+the largest share of a TTI's CPU time. Their serialized form (XCDR1, little endian) is a
+header -- stamp (int32 sec, uint32 nanosec), frame_id (uint32 length with the NUL, the
+bytes) --, for Odometry one more string (child_frame_id), for PoseArray a uint32 count, then
+a block of float64 at an 8-byte boundary. So a node subscribes with ``raw=True`` and reads
+the stamp and the float64 block straight from the bytes, and publishes bytes written into a
+template that rclpy itself serialized. The messages on the wire are the standard ones
+(``ros2 topic echo`` shows them as usual); the decoder checks the sizes and refuses
+anything else with a ValueError. Alignment is relative to the byte after the 4-byte
+encapsulation header.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+from rclpy.serialization import serialize_message
+
+from . import protocol
+
+_ENCAPSULATION = b'\x00\x01'  # CDR, little endian
+_BASE = 4
+_STAMP = struct.Struct('<iI')
+_UINT = struct.Struct('<I')
+
+
+def _align(offset: int, n: int) -> int:
+    return (offset + n - 1) & -n
+
+
+def _float_block(raw: bytes, strings: int, counted: bool, what: str) -> tuple[int, int, int]:
+    """(stamp ns, absolute offset of the float64 block, the count or -1)."""
+    if len(raw) < _BASE + 12 or raw[:2] != _ENCAPSULATION:
+        raise ValueError(f'{what}: not a little-endian CDR message of its type')
+    sec, nanosec = _STAMP.unpack_from(raw, _BASE)
+    pos = 8
+    for _ in range(1 + strings):
+        pos = _align(pos, 4)
+        (length,) = _UINT.unpack_from(raw, _BASE + pos)
+        pos += 4 + length
+        if _BASE + pos > len(raw):
+            raise ValueError(f'{what}: truncated message (a string of {length} bytes)')
+    count = -1
+    if counted:
+        pos = _align(pos, 4)
+        if _BASE + pos + 4 > len(raw):
+            raise ValueError(f'{what}: truncated message (no count)')
+        (count,) = _UINT.unpack_from(raw, _BASE + pos)
+        pos += 4
+    return protocol.stamp_to_ns(sec, nanosec), _BASE + _align(pos, 8), count
+
+
+class Layout:
+    """A stamped message type with ``doubles`` float64 at its end (per element of a counted
+    sequence if ``counted``), after ``strings`` strings that follow the header."""
+
+    def __init__(self, doubles: int, strings: int = 0, counted: bool = False):
+        self.doubles, self.strings, self.counted = doubles, strings, counted
+
+    def decode(self, raw: bytes, what: str, count: int = 1) -> tuple[int, np.ndarray]:
+        """(stamp ns, float64 array (count, doubles) -- a read-only view of ``raw``)."""
+        ns, offset, got = _float_block(raw, self.strings, self.counted, what)
+        if self.counted and got != count:
+            raise ValueError(f'{what}: expected {count} poses, got {got}')
+        end = offset + 8 * self.doubles * count
+        if not end <= len(raw) <= end + 3:  # the payload may be padded to 4 bytes
+            raise ValueError(f'{what}: {len(raw)} bytes, expected {end} for its type')
+        return ns, np.frombuffer(raw, '<f8', self.doubles * count, offset).reshape(
+            count, self.doubles)
+
+    def writer(self, template) -> 'Writer':
+        return Writer(self, template)
+
+
+class Writer:
+    """Writes the stamp and the float64 block into a copy of ``template`` (a message of the
+    layout's type, serialized once by rclpy) and returns the bytes to publish."""
+
+    def __init__(self, layout: Layout, template):
+        self.buffer = bytearray(serialize_message(template))
+        count = len(template.poses) if layout.counted else 1
+        _, offset, _ = _float_block(bytes(self.buffer), layout.strings, layout.counted,
+                                    type(template).__name__)
+        self.block = np.frombuffer(self.buffer, '<f8', layout.doubles * count, offset).reshape(
+            count, layout.doubles)
+
+    def bytes(self, ns: int) -> bytes:
+        sec, nanosec = protocol.ns_to_stamp(ns)
+        _STAMP.pack_into(self.buffer, _BASE, sec, nanosec)
+        return bytes(self.buffer)
+
+
+#: geometry_msgs/PoseStamped: position (0..2), orientation (3..6)
+POSE_STAMPED = Layout(7)
+#: geometry_msgs/TwistStamped: linear (0..2), angular (3..5)
+TWIST_STAMPED = Layout(6)
+#: nav_msgs/Odometry: pose position (0..2), orientation (3..6), covariance (7..42), twist
+#: linear (43..45), angular (46..48), covariance (49..84)
+ODOMETRY = Layout(85, strings=1)
+ODOMETRY_LINEAR = slice(43, 46)
+#: geometry_msgs/PoseArray: per pose, position (0..2), orientation (3..6)
+POSE_ARRAY = Layout(7, counted=True)
+
+
+def finite(values: np.ndarray, what: str) -> np.ndarray:
+    """A float64 copy of ``values``; ValueError if one is not finite."""
+    out = np.array(values, dtype=np.float64)
+    if not np.isfinite(out).all():
+        raise ValueError(f'{what}: non-finite value in {out.tolist()}')
+    return out
