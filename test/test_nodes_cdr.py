@@ -85,3 +85,41 @@ def test_bad_bytes_are_refused_with_a_reason():
                                 'uav/pose')
     with pytest.raises(ValueError, match='non-finite'):
         cdr.finite([1.0, math.nan], 'x')
+
+
+def test_diagnostic_arrays_read_as_rclpy_wrote_them():
+    from diagnostic_msgs.msg import DiagnosticArray
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from diagnostic_msgs.msg import KeyValue
+    ack = messages.ack_message(NS, 0.0003, [False, True], 3)
+    ns, statuses = cdr.diagnostic_statuses(serialize_message(ack), 'channel/ack')
+    assert ns == NS and cdr.diagnostic_values(statuses, 'downlink', 'x') == \
+        messages.diagnostic_values(ack, 'downlink')
+    msg = DiagnosticArray(header=messages.header(NS, 'främe'), status=[
+        DiagnosticStatus(level=DiagnosticStatus.ERROR, name='a', message='ü' * 7,
+                         hardware_id='hw', values=[KeyValue(key='k', value='')] * 3),
+        DiagnosticStatus()])
+    ns, statuses = cdr.diagnostic_statuses(serialize_message(msg), 'x')
+    assert statuses == [(2, 'a', 'ü' * 7, 'hw', {'k': ''}), (0, '', '', '', {})]
+    raw = serialize_message(ack)
+    for cut in range(4, len(raw) - 1, 7):
+        try:
+            cdr.diagnostic_statuses(raw[:cut], 'x')
+        except ValueError:
+            continue
+        raise AssertionError(f'a DiagnosticArray cut at {cut} bytes was read')
+    with pytest.raises(ValueError, match='no status named'):
+        cdr.diagnostic_values(statuses, 'downlink', 'x')
+
+
+def test_diagnostic_array_bytes_are_the_message_rclpy_would_send():
+    from diagnostic_msgs.msg import DiagnosticArray
+    from diagnostic_msgs.msg import DiagnosticStatus
+    for values, level in (({}, DiagnosticStatus.OK), ({'a': 1, 'bb': 'ccc', 'ü': 2.5},
+                                                     DiagnosticStatus.WARN)):
+        for text in ('', 'x', 'lost', 'episode 3 TTI 99'):
+            raw = cdr.diagnostic_array_bytes(NS, 'downlink', text, values, level, 'hw')
+            want = messages.diagnostic_array(NS, 'downlink', text, values, level, 'hw')
+            assert deserialize_message(raw, DiagnosticArray) == want
+            assert cdr.diagnostic_statuses(raw, 'x')[1] == [
+                (level[0], 'downlink', text, 'hw', {k: str(v) for k, v in values.items()})]

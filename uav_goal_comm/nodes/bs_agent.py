@@ -54,7 +54,7 @@ class BsAgentNode(Participant):
                                                                               1.0))
         self.subscription('uav_pose', PoseStamped, self._on_uav_pose, raw=True)
         self.subscription('target_odom', Odometry, self._on_target_odom, raw=True)
-        self.subscription('channel_ack', DiagnosticArray, self._on_ack)
+        self.subscription('channel_ack', DiagnosticArray, self._on_ack, raw=True)
         self.inbox = protocol.Inbox(('uav_pose', 'target_odom', 'channel_ack'),
                                     {'target_odom': protocol.TARGET_LEAD_TTIS})
         self.k = 0  # the TTI to act on next
@@ -74,9 +74,9 @@ class BsAgentNode(Participant):
                                        'target velocity'))) is not None:
             self._try_act()
 
-    def _on_ack(self, msg: DiagnosticArray) -> None:
-        k = self.take('channel_ack', msg.header,
-                      lambda: messages.parse_ack(msg, self.scenario.k_cap))
+    def _on_ack(self, raw: bytes) -> None:
+        k = self.take_diagnostic('channel_ack', raw, messages.ACK_STATUS, lambda values, _:
+                                 messages.parse_ack_values(values, self.scenario.k_cap))
         if k is None:
             return
         ack = self.inbox.value('channel_ack')

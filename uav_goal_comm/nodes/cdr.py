@@ -113,3 +113,85 @@ def finite(values: np.ndarray, what: str) -> np.ndarray:
     if not np.isfinite(out).all():
         raise ValueError(f'{what}: non-finite value in {out.tolist()}')
     return out
+
+
+def diagnostic_statuses(raw: bytes, what: str) -> tuple[int, list]:
+    """A diagnostic_msgs/DiagnosticArray from its bytes: (stamp ns, [(level, name, message,
+    hardware_id, {key: value})]) -- for the lock-step's DiagnosticArrays (channel/ack,
+    metrics/tti), which are read on every TTI. ValueError if the bytes are not one."""
+    size = len(raw)
+
+    def uint(pos: int) -> tuple[int, int]:
+        pos = _align(pos, 4)
+        if _BASE + pos + 4 > size:
+            raise ValueError(f'{what}: truncated DiagnosticArray')
+        return _UINT.unpack_from(raw, _BASE + pos)[0], pos + 4
+
+    def string(pos: int) -> tuple[str, int]:
+        length, pos = uint(pos)
+        end = _BASE + pos + length
+        if length < 1 or end > size or raw[end - 1] != 0:
+            raise ValueError(f'{what}: malformed string in a DiagnosticArray')
+        try:
+            return raw[_BASE + pos:end - 1].decode('utf-8'), pos + length
+        except UnicodeDecodeError:
+            raise ValueError(f'{what}: a string that is not UTF-8') from None
+
+    if size < _BASE + 12 or raw[:2] != _ENCAPSULATION:
+        raise ValueError(f'{what}: not a little-endian CDR message of its type')
+    sec, nanosec = _STAMP.unpack_from(raw, _BASE)
+    _, pos = string(8)  # frame_id
+    count, pos = uint(pos)
+    statuses = []
+    for _ in range(count):
+        if _BASE + pos >= size:
+            raise ValueError(f'{what}: truncated DiagnosticArray')
+        level = raw[_BASE + pos]
+        name, pos = string(pos + 1)
+        message, pos = string(pos)
+        hardware_id, pos = string(pos)
+        n_values, pos = uint(pos)
+        values = {}
+        for _ in range(n_values):
+            key, pos = string(pos)
+            values[key], pos = string(pos)
+        statuses.append((level, name, message, hardware_id, values))
+    return protocol.stamp_to_ns(sec, nanosec), statuses
+
+
+def diagnostic_values(statuses: list, name: str, what: str) -> dict[str, str]:
+    """The values of the first status called ``name`` (as messages.diagnostic_values)."""
+    for status in statuses:
+        if status[1] == name:
+            return status[4]
+    raise ValueError(f'{what}: no status named {name!r} in the DiagnosticArray')
+
+
+def diagnostic_array_bytes(ns: int, name: str, message: str, values: dict,
+                           level: bytes = b'\x00', hardware_id: str = '') -> bytes:
+    """The bytes of messages.diagnostic_array(ns, name, message, values, level, hardware_id)
+    (one status, frame_id ''), written without building the message objects."""
+    out = bytearray(_ENCAPSULATION + b'\x00\x00')
+    sec, nanosec = protocol.ns_to_stamp(ns)
+    out += _STAMP.pack(sec, nanosec)
+
+    def uint(n: int) -> None:
+        out.extend(b'\x00' * (_align(len(out) - _BASE, 4) - (len(out) - _BASE)))
+        out.extend(_UINT.pack(n))
+
+    def string(text: str) -> None:
+        data = text.encode('utf-8')
+        uint(len(data) + 1)
+        out.extend(data)
+        out.append(0)
+
+    string('')
+    uint(1)
+    out.extend(level)
+    for text in (name, message, hardware_id):
+        string(text)
+    uint(len(values))
+    for key, value in values.items():
+        string(key)
+        string(str(value))
+    return bytes(out)

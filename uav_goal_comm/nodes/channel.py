@@ -72,8 +72,8 @@ class ChannelNode(Participant):
         self.command_writer.block[0, 3] = decode_time_s
         self.command_pub.publish(self.command_writer.bytes(ns))
         sent = repetition.sent[0]
-        self.ack_pub.publish(messages.ack_message(ns, decode_time_s,
-                                                  repetition.ack[0][sent].tolist(), k_max))
+        fields = messages.ack_fields(decode_time_s, repetition.ack[0][sent].tolist(), k_max)
+        self.ack_pub.publish(cdr.diagnostic_array_bytes(ns, messages.ACK_STATUS, *fields))
         self._expect(k + 1)
         self.closed(k)
 

@@ -27,6 +27,7 @@ from uav_goal_comm.core.config import load_scenario
 from uav_goal_comm.core.config import ScenarioError
 
 from . import accounting
+from . import cdr
 from . import messages
 from . import protocol
 
@@ -294,6 +295,19 @@ class Participant(SimNode):
             ns, block = layout.decode(raw, protocol.TOPICS[key].name, count)
             k = self.tti_clock.index(ns)
             value = parse(block)
+        except ValueError as exc:
+            self.reject(key, str(exc))
+            return None
+        return self._offer(key, k, value)
+
+    def take_diagnostic(self, key: str, raw: bytes, status: str, parse) -> int | None:
+        """``take`` for a DiagnosticArray received as bytes: ``parse(values, k)`` gets the
+        values of its status named ``status`` and the TTI its stamp names."""
+        what = protocol.TOPICS[key].name
+        try:
+            ns, statuses = cdr.diagnostic_statuses(raw, what)
+            k = self.tti_clock.index(ns)
+            value = parse(cdr.diagnostic_values(statuses, status, what), k)
         except ValueError as exc:
             self.reject(key, str(exc))
             return None

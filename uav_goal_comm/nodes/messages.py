@@ -151,6 +151,11 @@ ACK_STATUS = 'downlink'
 
 def ack_message(ns: int, decode_time_s: float, ack, k_max: int) -> DiagnosticArray:
     """ACK/NACK of every repetition sent in TTI k (in order) and the decode time."""
+    return diagnostic_array(ns, ACK_STATUS, *ack_fields(decode_time_s, ack, k_max))
+
+
+def ack_fields(decode_time_s: float, ack, k_max: int) -> tuple[str, dict, bytes]:
+    """(message, values, level) of the channel/ack status."""
     decoded = bool(np.isfinite(decode_time_s))
     values = {
         'decoded': 'true' if decoded else 'false',
@@ -160,12 +165,16 @@ def ack_message(ns: int, decode_time_s: float, ack, k_max: int) -> DiagnosticArr
         'ack': ','.join('ACK' if a else 'NACK' for a in ack),
     }
     level = DiagnosticStatus.OK if decoded else DiagnosticStatus.WARN
-    return diagnostic_array(ns, ACK_STATUS, 'decoded' if decoded else 'lost', values, level)
+    return 'decoded' if decoded else 'lost', values, level
 
 
 def parse_ack(msg: DiagnosticArray, k_cap: int) -> dict:
     """The fields of a channel/ack message, checked for consistency."""
-    values = diagnostic_values(msg, ACK_STATUS)
+    return parse_ack_values(diagnostic_values(msg, ACK_STATUS), k_cap)
+
+
+def parse_ack_values(values: dict[str, str], k_cap: int) -> dict:
+    """``parse_ack`` of the values of the channel/ack status."""
     try:
         decode_time = float(values['decode_time_s'])
         transmissions = int(values['transmissions'])

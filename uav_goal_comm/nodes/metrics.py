@@ -74,7 +74,7 @@ class MetricsNode(Participant):
                                           messages.OBSERVER_QOS)
         self.subscription('uav_subsamples', PoseArray, self._on_uav, raw=True)
         self.subscription('target_subsamples', PoseArray, self._on_target, raw=True)
-        self.subscription('channel_ack', DiagnosticArray, self._on_ack)
+        self.subscription('channel_ack', DiagnosticArray, self._on_ack, raw=True)
         self.subscription('diagnostics', DiagnosticArray, self._on_diagnostics,
                           messages.OBSERVER_QOS)
         self.ledgers: dict[str, dict] = {}  # role -> the latest ledger it published
@@ -114,9 +114,9 @@ class MetricsNode(Participant):
                                  lambda block: cdr.finite(block[:, :3], 'target/subsamples'),
                                  self.L))
 
-    def _on_ack(self, msg: DiagnosticArray) -> None:
-        self._take(self.take('channel_ack', msg.header,
-                             lambda: messages.parse_ack(msg, self.scenario.k_cap)))
+    def _on_ack(self, raw: bytes) -> None:
+        self._take(self.take_diagnostic('channel_ack', raw, messages.ACK_STATUS, lambda values, _:
+                                        messages.parse_ack_values(values, self.scenario.k_cap)))
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         roles = (protocol.CLOCK,) + protocol.PARTICIPANTS
@@ -145,7 +145,7 @@ class MetricsNode(Participant):
         reward = float(distance_value(distances[-1:], self.d_th)[0])
         ns = self.tti_clock.stamp_ns(k)
         # first: it is the target's credit to go ahead
-        self.tti_pub.publish(messages.diagnostic_array(ns, 'tti', f'episode {episode} TTI {n}', {
+        self.tti_pub.publish(cdr.diagnostic_array_bytes(ns, 'tti', f'episode {episode} TTI {n}', {
             'episode': episode, 'tti': n, 'distance_m': protocol.float_text(distances[-1]),
             'reward': protocol.float_text(reward), 'decoded': ack['decoded'],
             'transmissions': ack['transmissions'],

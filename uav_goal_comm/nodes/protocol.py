@@ -215,7 +215,7 @@ def finite_vector(values, length: int, what: str) -> np.ndarray:
     array = np.asarray(values, dtype=np.float64)
     if array.shape != (length,):
         raise ValueError(f'{what}: expected {length} values, got shape {array.shape}')
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():
         raise ValueError(f'{what}: non-finite value in {array.tolist()}')
     return array
 

@@ -36,7 +36,7 @@ class TargetNode(Participant):
         self.subsamples_writer = cdr.POSE_ARRAY.writer(messages.pose_array(
             0, [(0.0, 0.0, 0.0)] * self.scenario.timing.subsamples_per_tti))
         self.subsamples_pub = self.publisher('target_subsamples', PoseArray)
-        self.subscription('metrics_tti', DiagnosticArray, self._on_credit)
+        self.subscription('metrics_tti', DiagnosticArray, self._on_credit, raw=True)
         self.inbox = protocol.Inbox(('metrics_tti',))
         self.inbox.expect('metrics_tti', 0)
         self.k = 0  # the next TTI to fly
@@ -62,8 +62,8 @@ class TargetNode(Participant):
             self.subsamples_pub.publish(self.subsamples_writer.bytes(ns))
             self.k = k + 1
 
-    def _on_credit(self, msg: DiagnosticArray) -> None:
-        k = self.take('metrics_tti', msg.header, lambda: self._check_tti(msg))
+    def _on_credit(self, raw: bytes) -> None:
+        k = self.take_diagnostic('metrics_tti', raw, 'tti', self._check_tti)
         if k is None:
             return
         self.inbox.expect('metrics_tti', k + 1)
@@ -71,10 +71,8 @@ class TargetNode(Participant):
         if self.total_ttis is not None:
             self._go_ahead()
 
-    def _check_tti(self, msg: DiagnosticArray) -> None:
-        """ValueError unless ``msg`` is the metrics record of the TTI its stamp names."""
-        k = self.tti_clock.index(messages.stamp_ns(msg.header))
-        values = messages.diagnostic_values(msg, 'tti')
+    def _check_tti(self, values: dict[str, str], k: int) -> None:
+        """ValueError unless ``values`` are the metrics record of TTI k."""
         try:
             named = (int(values['episode']), int(values['tti']))
         except (KeyError, ValueError) as exc:
