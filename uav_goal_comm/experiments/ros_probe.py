@@ -14,8 +14,9 @@ reads the TTI index from the stamp and publishes constant contents. Per TTI k (7
 
 The target's credit is the one delivery beyond the 9 the model needs: without it the target
 (which depends on nothing) would run ahead without bound and fill the KEEP_ALL queues.
-The clock role only starts the run once every endpoint has matched and times it from the
-start to metrics' last TTI; it is not on the per-TTI path.
+The clock role only starts the run once every endpoint has matched, times it from the start
+to metrics' last TTI and then tells every role to stop (so that no process exits before what
+it sent has been consumed); it is not on the per-TTI path.
 
   python -m uav_goal_comm.experiments.ros_probe ROLE --ttis N [--executor events]
 
@@ -60,6 +61,7 @@ TOPICS = {
     'ready': (Header, None, ('clock',)),
     'start': (Header, 'clock', ('bs', 'channel', 'uav', 'target', 'metrics')),
     'done': (Header, 'metrics', ('clock',)),
+    'stop': (Header, 'clock', ('bs', 'channel', 'uav', 'target', 'metrics')),
 }
 FINISHED_LINE = 'probe finished {ttis} TTIs in {wall:.6f} s wall time'
 
@@ -85,7 +87,8 @@ class ProbeNode(Node):
     def __init__(self, role: str, ttis: int, context=None, subsamples: int = 10):
         super().__init__(f'probe_{role}', context=context)
         self.role, self.ttis = role, ttis
-        self.done = False
+        self.done = False      # its work is over (the CPU time is taken here)
+        self.stopped = False   # the clock said stop: it may exit
         self.started = False
         self.cpu_start_s = self.cpu_end_s = None
         self.wall_start_s = self.wall_end_s = None
@@ -160,6 +163,11 @@ class ProbeNode(Node):
             self._end()
             print(FINISHED_LINE.format(ttis=self.ttis, wall=self.wall_end_s - self.wall_start_s),
                   flush=True)
+            self.pubs['stop'].publish(Header())
+            self.stopped = True
+            return
+        if name == 'stop':
+            self.stopped = True
             return
         header = msg.header
         k = (header.stamp.sec * 1_000_000_000 + header.stamp.nanosec) // 1_000_000
@@ -226,11 +234,11 @@ class ProbeNode(Node):
                 self._end()
 
 
-def spin_until_done(nodes, executor, timeout_s: float) -> None:
+def spin_until_done(nodes, executor, timeout_s: float, context=None) -> None:
     deadline = time.monotonic() + timeout_s
-    while not all(n.done for n in nodes):
-        if time.monotonic() > deadline:
-            raise TimeoutError(f'probe not done after {timeout_s} s: '
+    while not all(n.done and n.stopped for n in nodes):
+        if time.monotonic() > deadline or not rclpy.ok(context=context):
+            raise TimeoutError(f'probe not done after {timeout_s} s (or shut down): '
                                f'{[n.role for n in nodes if not n.done]}')
         executor.spin_once(timeout_sec=WATCHDOG_PERIOD_S)
 
@@ -246,7 +254,7 @@ def run_probe_in_process(ttis: int, domain_id: int, executor: str = 'events',
         ex = make_executor(executor, context)
         for node in nodes:
             ex.add_node(node)
-        spin_until_done(nodes, ex, timeout_s)
+        spin_until_done(nodes, ex, timeout_s, context)
         clock = nodes[0]
         return {'ttis': ttis, 'wall_s': clock.wall_end_s - clock.wall_start_s,
                 'cpu_s': max(n.cpu_end_s for n in nodes) - clock.cpu_start_s}
