@@ -211,8 +211,9 @@ class Inbox:
 
 
 def finite_vector(values, length: int, what: str) -> np.ndarray:
-    """float64 array of ``length`` finite values, else ValueError naming ``what``."""
-    array = np.asarray(values, dtype=np.float64)
+    """float64 array (a copy: ``values`` may be a read-only view of a received message) of
+    ``length`` finite values, else ValueError naming ``what``."""
+    array = np.array(values, dtype=np.float64)
     if array.shape != (length,):
         raise ValueError(f'{what}: expected {length} values, got shape {array.shape}')
     if not np.isfinite(array).all():
