@@ -89,23 +89,6 @@ def pose_array(ns: int, positions) -> PoseArray:
     return PoseArray(header=header(ns), poses=[_pose(p) for p in positions])
 
 
-class PoseArrayWriter:
-    """Fills one preallocated PoseArray of ``count`` poses: building L Pose messages per TTI
-    costs more than the rest of a node's TTI (rclpy serializes at publish, so reuse is
-    safe)."""
-
-    def __init__(self, count: int):
-        self.msg = PoseArray(header=header(0), poses=[_pose((0.0, 0.0, 0.0))
-                                                      for _ in range(count)])
-
-    def fill(self, ns: int, positions) -> PoseArray:
-        self.msg.header.stamp = stamp(ns)
-        for pose, (x, y, z) in zip(self.msg.poses, np.asarray(positions).tolist()):
-            point = pose.position
-            point.x, point.y, point.z = x, y, z
-        return self.msg
-
-
 def pose_array_positions(msg: PoseArray, count: int, what: str) -> np.ndarray:
     """(count, 3) float64 positions; ValueError if the count is wrong or a value non-finite."""
     if len(msg.poses) != count:
