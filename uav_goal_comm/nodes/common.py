@@ -27,6 +27,7 @@ from uav_goal_comm.core.config import load_scenario
 from uav_goal_comm.core.config import ScenarioError
 
 from . import accounting
+from . import cdr
 from . import messages
 from . import protocol
 
@@ -41,6 +42,9 @@ WATCHDOG_PERIOD_S = 0.05
 #: clock on /clock); the silence that counts as death is the parameter liveness_timeout_s
 HEARTBEAT_PERIOD_S = 0.25
 
+
+#: start of the log line with the process CPU time a node used during the run (bench_ros)
+CPU_LINE = 'process CPU time during the run:'
 
 #: executors a node process can spin with (measured in experiments/bench_ros.py)
 EXECUTORS = ('events', 'single_threaded')
@@ -121,6 +125,12 @@ class SimNode(Node):
         self.fingerprint = protocol.scenario_fingerprint(self.scenario)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, 'diagnostics',
                                                      messages.OBSERVER_QOS)
+        self._run_cpu_start_s: float | None = None  # process CPU time when the run started
+        self.run_cpu_s: float | None = None  # process CPU time from the start to finish()
+
+    def mark_run_start(self) -> None:
+        """The run has started: from now on this process's CPU time counts as the run's."""
+        self._run_cpu_start_s = time.process_time()
 
     # parameters ---------------------------------------------------------------------
 
@@ -148,9 +158,12 @@ class SimNode(Node):
         self._publishers_by_key[key] = pub
         return pub
 
-    def subscription(self, key: str, msg_type, callback, qos=messages.LOCKSTEP_QOS):
+    def subscription(self, key: str, msg_type, callback, qos=messages.LOCKSTEP_QOS,
+                     raw: bool = False):
+        """``raw``: the callback gets the serialized bytes (see cdr.py)."""
         self.accounting[key] = {'accepted': 0, 'rejected': 0}
-        sub = self.create_subscription(msg_type, protocol.TOPICS[key].name, callback, qos)
+        sub = self.create_subscription(msg_type, protocol.TOPICS[key].name, callback, qos,
+                                       raw=raw)
         self._subscriptions_by_key[key] = sub
         return sub
 
@@ -205,6 +218,9 @@ class SimNode(Node):
             return
         self.exit_code = exit_code
         self.reason = reason
+        if self._run_cpu_start_s is not None:  # bench_ros reads this line
+            self.run_cpu_s = time.process_time() - self._run_cpu_start_s
+            self.get_logger().info(f'{CPU_LINE} {self.run_cpu_s:.6f} s')
         if reason:
             log = self.get_logger().info if exit_code == 0 else self.get_logger().error
             log(reason)
@@ -214,9 +230,9 @@ class SimNode(Node):
 
 class Participant(SimNode):
     """A node the clock waits for: it announces itself on sim/ready once all its endpoints
-    have matched (and keeps sending it as a heartbeat during the run), reports sim/done for
-    every TTI it has consumed (with its final ledger after the last), and stops on
-    sim/status or when the clock falls silent."""
+    have matched and keeps sending it during the run as a heartbeat stamped with its
+    progress (the TTI it works on next); after its last TTI it sends its final ledger and
+    sim/done; it stops on sim/status or when the clock falls silent."""
 
     def __init__(self, node_name: str | None = None, **kwargs):
         overrides = list(kwargs.pop('parameter_overrides', None) or [])
@@ -226,6 +242,7 @@ class Participant(SimNode):
         super().__init__(node_name, parameter_overrides=overrides, **kwargs)
         self.started = False
         self.total_ttis: int | None = None  # from the clock's 'running' status
+        self.progress_k = 0  # the TTI this node works on next (all before it are consumed)
         self.ready_pub = self.publisher('ready', Header, messages.OBSERVER_QOS)
         self.done_pub = self.publisher('done', Header)
         self.subscription('status', DiagnosticArray, self._on_status)
@@ -269,6 +286,34 @@ class Participant(SimNode):
         except ValueError as exc:
             self.reject(key, str(exc))
             return None
+        return self._offer(key, k, value)
+
+    def take_raw(self, key: str, raw: bytes, layout, parse, count: int = 1) -> int | None:
+        """``take`` for a message received as bytes of a cdr.Layout: ``parse(block)`` gets
+        its float64 block (count, doubles) and returns the value or raises ValueError."""
+        try:
+            ns, block = layout.decode(raw, protocol.TOPICS[key].name, count)
+            k = self.tti_clock.index(ns)
+            value = parse(block)
+        except ValueError as exc:
+            self.reject(key, str(exc))
+            return None
+        return self._offer(key, k, value)
+
+    def take_diagnostic(self, key: str, raw: bytes, status: str, parse) -> int | None:
+        """``take`` for a DiagnosticArray received as bytes: ``parse(values, k)`` gets the
+        values of its status named ``status`` and the TTI its stamp names."""
+        what = protocol.TOPICS[key].name
+        try:
+            ns, statuses = cdr.diagnostic_statuses(raw, what)
+            k = self.tti_clock.index(ns)
+            value = parse(cdr.diagnostic_values(statuses, status, what), k)
+        except ValueError as exc:
+            self.reject(key, str(exc))
+            return None
+        return self._offer(key, k, value)
+
+    def _offer(self, key: str, k: int, value) -> int | None:
         problem = self.inbox.offer(key, k, value)
         if problem:
             self.reject(key, problem)
@@ -276,12 +321,18 @@ class Participant(SimNode):
         self.accept(key)
         return k
 
-    def done(self, k: int) -> None:
-        ns = self.tti_clock.stamp_ns(k)
+    def closed(self, k: int) -> None:
+        """This node has consumed (and sent) everything of TTI k."""
+        self.progress_k = k + 1
+        if self.progress_k == self.total_ttis:
+            self._done()
+
+    def _done(self) -> None:
+        # every lock-step message of this node is sent and consumed: sim/done (the clock ends
+        # the run when all five are in), then the final ledger, which counts it
+        ns = self.tti_clock.stamp_ns(self.total_ttis - 1)
         self.done_pub.publish(Header(stamp=messages.stamp(ns), frame_id=self.role))
-        if self.total_ttis is not None and k == self.total_ttis - 1:
-            # every lock-step message of this node is sent and consumed: the final ledger
-            self.publish_accounting(ns)
+        self.publish_accounting(ns)
 
     def _on_watchdog(self) -> None:
         if self.finished.done():
@@ -299,7 +350,9 @@ class Participant(SimNode):
         now = time.monotonic()
         if now - self._heartbeat_s >= HEARTBEAT_PERIOD_S:  # 'alive' for the clock
             self._heartbeat_s = now
-            self.ready_pub.publish(Header(frame_id=protocol.ready_text(self._ready_info)))
+            self.ready_pub.publish(Header(
+                stamp=messages.stamp(self.tti_clock.stamp_ns(self.progress_k)),
+                frame_id=protocol.ready_text(self._ready_info)))
         if clock_publishers == 0:  # it was matched when it announced the start
             self.finish(EXIT_ABORTED, 'sim_clock disappeared (no publisher on '
                         f'{protocol.TOPICS["status"].name}); stopping')
@@ -328,7 +381,10 @@ class Participant(SimNode):
             self.started = True
             self.total_ttis = total
             self._clock_heard_s = time.monotonic()
+            self.mark_run_start()
             self.on_start()
+            if self.progress_k == total:  # (its inputs came before the status)
+                self._done()
         elif text == 'finished':
             self.accept('status')
             self.finish(0, f'run finished: {status.values and status.values[0].value}')
