@@ -51,11 +51,13 @@ def scenario_from_args(args: argparse.Namespace):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog='uav-goal-comm', description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog='uav-goal-comm',
+                                     description=__doc__.splitlines()[0].replace('``', ''))
     sub = parser.add_subparsers(dest='command', metavar='COMMAND', required=True)
     for name, (module_name, help_text) in SUBCOMMANDS.items():
         module = importlib.import_module(module_name)
-        p = sub.add_parser(name, help=help_text, description=help_text)
+        # argparse %-formats help strings (not descriptions): a literal '%' must be doubled
+        p = sub.add_parser(name, help=help_text.replace('%', '%%'), description=help_text)
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
     return parser

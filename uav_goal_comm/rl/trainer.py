@@ -202,8 +202,11 @@ def _train(scenario, config, seed, d_th, eval_seed, log_csv, progress, on_log):
                         log_file.flush()
                     if on_log:
                         on_log(row)
-                    if bar is not None and 'eval/success' in row:
-                        bar.set_postfix(eps=f'{epsilon:.2f}', success=f'{row["eval/success"]:.3f}')
+                    if bar is not None:
+                        postfix = {'eps': f'{epsilon:.2f}'}
+                        if row['eval/success'] != '':  # '' when eval_interval = 0
+                            postfix['success'] = f'{row["eval/success"]:.3f}'
+                        bar.set_postfix(postfix)
                     t0 = time.perf_counter()
                 if updates >= config.total_updates:
                     break

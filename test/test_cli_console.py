@@ -1,0 +1,51 @@
+"""The console script as users type it: real subprocesses, progress bar on, no --no-progress."""
+
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+
+from uav_goal_comm.cli import SUBCOMMANDS
+
+CLI = Path(sys.executable).parent / 'uav-goal-comm'
+TINY = ['--dqn', 'total_updates=40', '--dqn', 'learning_starts=64', '--dqn', 'num_envs=16',
+        '--dqn', 'hidden_sizes=[16, 16]', '--dqn', 'batch_size=16']
+
+
+def _env():
+    # tqdm draws the bar on any stream; a wide terminal keeps the postfix on the line
+    return dict(os.environ, COLUMNS='200')
+
+
+def test_top_level_and_every_subcommand_help_print_without_a_traceback():
+    commands = [[]] + [[name] for name in SUBCOMMANDS]
+    runs = [(cmd, subprocess.Popen([str(CLI), *cmd, '--help'], stdout=subprocess.PIPE,
+                                   stderr=subprocess.PIPE, text=True, env=_env()))
+            for cmd in commands]
+    for cmd, proc in runs:
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, (cmd, err)
+        assert 'Traceback' not in err, (cmd, err)
+        assert out.startswith('usage: uav-goal-comm'), (cmd, out)
+        if not cmd:
+            # every sub-command is listed with its help line, '95% CIs' printed as typed
+            assert all(name in out for name in SUBCOMMANDS)
+            assert 'tracking success per d_th with 95% CIs' in out
+            assert '%%' not in out
+        else:
+            assert SUBCOMMANDS[cmd[0]][1] in ' '.join(out.split()), cmd
+
+
+def test_reproduce_quick_runs_with_its_progress_bar(tmp_path):
+    # the quick profile sets eval_interval = 0: the log rows carry no eval/success
+    proc = subprocess.run([str(CLI), 'reproduce', '--profile', 'quick', '--episodes', '6',
+                           '--d-th', '2', '--no-plot', '--out-dir', str(tmp_path)] + TINY,
+                          capture_output=True, text=True, timeout=300, env=_env())
+    assert proc.returncode == 0, proc.stderr
+    assert 'Traceback' not in proc.stderr
+    # the bar ran for both agents and shows its postfix (epsilon; no success without evals)
+    assert proc.stderr.count('DeepP d_th=2') >= 2 and 'eps=' in proc.stderr
+    assert 'success=' not in proc.stderr
+    table = json.loads((tmp_path / 'table.json').read_text())
+    assert table['dqn_config']['eval_interval'] == 0 and table['episodes'] == 6
