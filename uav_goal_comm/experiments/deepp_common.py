@@ -34,10 +34,20 @@ def add_dqn_arguments(parser: argparse.ArgumentParser, default_preset: str = 'tu
     parser.add_argument('--dqn', dest='dqn_overrides', metavar='KEY=VALUE', action='append',
                         default=[], help='override one DQN hyperparameter, e.g. --dqn '
                         'double_dqn=true --dqn total_updates=5000 (repeatable)')
+    parser.add_argument('--utd', metavar='RATIO', default=None,
+                        help='update-to-data ratio: gradient updates per transition, e.g. 1/16 '
+                        '(sets updates_per_step = RATIO * num_envs; the default 1/64 is one '
+                        'update per batch step of 64 episodes)')
 
 
 def dqn_config_from_args(args: argparse.Namespace):
-    return preset(args.preset, parse_overrides(args.dqn_overrides))
+    overrides = parse_overrides(args.dqn_overrides)
+    config = preset(args.preset, overrides)
+    if getattr(args, 'utd', None) is not None:
+        if 'updates_per_step' in overrides:
+            raise ValueError('give --utd or --dqn updates_per_step, not both')
+        config = config.with_update_to_data_ratio(args.utd)
+    return config
 
 
 def command_line() -> str:

@@ -58,11 +58,14 @@ def run(args: argparse.Namespace) -> int:
     log = args.log or out.with_suffix('.csv')
     print(f'training DeepP ({args.variant}, K_max in {list(scenario.actions.k_max)}, '
           f'preset {args.preset}, features {config.features}) at d_th = {d_th:g} m, seed '
-          f'{train_seed}: {config.total_updates} updates, B = {config.num_envs}')
+          f'{train_seed}: {config.total_updates} updates, B = {config.num_envs}, '
+          f'{config.updates_per_step} update(s) per batch step (UTD = '
+          f'{config.updates_per_step}/{config.num_envs} = {config.update_to_data_ratio:.4g})')
     result = train(scenario, config, train_seed, distance_threshold_m=d_th, log_csv=log,
                    progress=not args.no_progress)
     result.save(out, command=command_line())
     print(f'{result.updates} updates, {result.env_steps} env steps in {result.wall_s:.1f} s '
+          f'(CPU {result.cpu_s:.1f} s) '
           f'({result.env_steps / result.wall_s:,.0f} env steps/s, '
           f'{result.updates / result.wall_s:,.0f} updates/s)')
     record = {'checkpoint': out.name, 'command': command_line(), 'variant': args.variant,

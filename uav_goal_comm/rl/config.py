@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from dataclasses import field
+from fractions import Fraction
 from typing import Any
 from typing import Mapping
 
@@ -52,8 +53,10 @@ class DQNConfig:
     learning_starts: int = doc('transitions collected before the first update [assumption]',
                                2_000)
     num_envs: int = doc('episodes run in lock-step by the batch env (B) [assumption]', 64)
-    updates_per_step: int = doc('gradient updates after each batch-env step, i.e. per B '
-                                'transitions [assumption]', 1)
+    updates_per_step: int = doc('gradient updates after each batch-env step, i.e. per B = '
+                                'num_envs transitions: the update-to-data ratio (UTD) is '
+                                "updates_per_step / num_envs, 1/64 by default; the paper's "
+                                'Algorithm 1 updates once per TTI (UTD = 1) [assumption]', 1)
     total_updates: int = doc('training budget in gradient updates [assumption]', 40_000)
     double_dqn: bool = doc('Double DQN target (argmax by the online network) [option]', False)
     huber_delta: float = doc('Huber (smooth L1) loss threshold; rewards lie in (-1, 1] '
@@ -101,6 +104,25 @@ class DQNConfig:
             errors.append(f'max_grad_norm={self.max_grad_norm!r} (must be >= 0)')
         if errors:
             raise ValueError('invalid DQN config: ' + '; '.join(errors))
+
+    @property
+    def update_to_data_ratio(self) -> float:
+        """UTD: gradient updates per transition stored (updates_per_step / num_envs)."""
+        return self.updates_per_step / self.num_envs
+
+    def with_update_to_data_ratio(self, utd: float | str) -> 'DQNConfig':
+        """This config with ``updates_per_step = utd * num_envs`` (``utd`` may be '1/16')."""
+        try:
+            ratio = Fraction(str(utd).strip())
+        except (ValueError, ZeroDivisionError):
+            raise ValueError(f'update-to-data ratio {utd!r} is not a number or a fraction '
+                             'like 1/16') from None
+        per_step = ratio * self.num_envs
+        if ratio <= 0 or per_step.denominator != 1:
+            raise ValueError(f'update-to-data ratio {utd} with num_envs = {self.num_envs} '
+                             f'gives {float(per_step):g} updates per batch step; it must be a '
+                             f'positive multiple of 1/{self.num_envs}')
+        return dataclasses.replace(self, updates_per_step=int(per_step))
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)

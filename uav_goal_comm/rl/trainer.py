@@ -2,7 +2,8 @@
 
 Per batch-env step: encode the B observations, pick epsilon-greedy actions (exploration
 from ``stream(seed, 'policy')``), step the env, store the B transitions, then run
-``updates_per_step`` gradient updates on replay samples (``stream(seed, 'training')``).
+``updates_per_step`` gradient updates on replay samples (``stream(seed, 'training')``): the
+update-to-data ratio is ``updates_per_step / B`` (``DQNConfig.update_to_data_ratio``).
 The env's channel and target streams come from the same seed; torch is seeded with
 ``torch.manual_seed(seed)``. The whole run is a function of (scenario, config, seed, d_th):
 two runs give identical ``state_dict``s.
@@ -14,7 +15,6 @@ others (with gamma = 0.1 this changes targets by at most ~10% at one TTI in N).
 
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass
 from pathlib import Path
 import time
@@ -35,6 +35,7 @@ from .features import FeatureEncoder
 from .network import QNetwork
 from .policy import DQNPolicy
 from .replay import ReplayBuffer
+from .run_log import RunLog
 
 LOG_FIELDS = ('updates', 'env_steps', 'wall_s', 'epsilon', 'losses/td_loss', 'losses/q_mean',
               'charts/train_reward', 'eval/success', 'eval/success_ci95', 'eval/reward')
@@ -54,6 +55,7 @@ class TrainResult:
     update_s: float            #: wall time spent in gradient updates
     history: list              #: one dict per log row (LOG_FIELDS)
     selected_updates: int = 0  #: updates of the returned network (< updates if select_best)
+    cpu_s: float = 0.0         #: CPU time of the process during training (robust to load)
 
     def policy(self, name: str | None = None) -> DQNPolicy:
         return DQNPolicy(self.network, self.feature_spec, self.scenario, name=name)
@@ -62,7 +64,11 @@ class TrainResult:
         return {'seed': self.seed, 'distance_threshold_m': self.distance_threshold_m,
                 'updates': self.updates, 'selected_updates': self.selected_updates,
                 'env_steps': self.env_steps,
-                'wall_s': round(self.wall_s, 3), 'command': command,
+                # UTD as configured, and as run (no updates before learning_starts)
+                'update_to_data_ratio': self.config.update_to_data_ratio,
+                'updates_per_env_step': round(self.updates / max(1, self.env_steps), 6),
+                'wall_s': round(self.wall_s, 3), 'cpu_s': round(self.cpu_s, 3),
+                'update_s': round(self.update_s, 3), 'command': command,
                 'torch': str(torch.__version__)}
 
     def save(self, path, command: str | None = None) -> Path:
@@ -105,6 +111,7 @@ def train(scenario, config: DQNConfig, seed: int, distance_threshold_m: float | 
 
 def _train(scenario, config, seed, d_th, eval_seed, log_csv, progress, on_log):
     start = time.perf_counter()
+    cpu_start = time.process_time()
     torch.manual_seed(seed)
     explore_rng = stream(seed, 'policy')
     replay_rng = stream(seed, 'training')
@@ -129,14 +136,11 @@ def _train(scenario, config, seed, d_th, eval_seed, log_csv, progress, on_log):
         from tqdm import tqdm
         bar = tqdm(total=config.total_updates, unit='upd', desc=f'DeepP d_th={d_th:g}',
                    dynamic_ncols=True)
-    writer = None
-    log_file = None
+    # CSV + TensorBoard events beside it, and a PNG of the curves at the end (rl/run_log.py)
+    run_log = None
     if log_csv is not None:
-        log_csv = Path(log_csv)
-        log_csv.parent.mkdir(parents=True, exist_ok=True)
-        log_file = log_csv.open('w', newline='')
-        writer = csv.DictWriter(log_file, fieldnames=LOG_FIELDS)
-        writer.writeheader()
+        run_log = RunLog(log_csv, LOG_FIELDS, title=f'{Path(log_csv).stem}: d_th = {d_th:g} m, '
+                         f'seed {seed}, UTD {config.updates_per_step}/{B}')
 
     history = []
     best = (-1.0, 0, None)  # (validation success, updates, state_dict) for select_best
@@ -197,9 +201,9 @@ def _train(scenario, config, seed, d_th, eval_seed, log_csv, progress, on_log):
                                     'eval/reward': result.mean_reward})
                     losses, qs, rewards = [], [], []
                     history.append(row)
-                    if writer:
-                        writer.writerow(row)
-                        log_file.flush()
+                    if run_log is not None:
+                        run_log.write(row, {'charts/learning_rate':
+                                            learning_rate_at(config, updates)})
                     if on_log:
                         on_log(row)
                     if bar is not None:
@@ -216,15 +220,18 @@ def _train(scenario, config, seed, d_th, eval_seed, log_csv, progress, on_log):
     finally:
         if bar is not None:
             bar.close()
-        if log_file is not None:
-            log_file.close()
+        if run_log is not None:
+            run_log.close()
+    if run_log is not None:
+        run_log.plot()
     selected = updates
     if config.select_best and best[2] is not None:
         online.load_state_dict(best[2])
         selected = best[1]
     online.eval()
     return TrainResult(online, spec, scenario, config, seed, d_th, updates, env_steps,
-                       time.perf_counter() - start, update_s, history, selected)
+                       time.perf_counter() - start, update_s, history, selected,
+                       time.process_time() - cpu_start)
 
 
 def _update(online, target, optimizer, loss_fn, replay, rng, config):
