@@ -73,3 +73,35 @@ def test_bench_train_throughput_writes_json(tmp_path, capsys):
     rows = json.loads(out.read_text())['throughput']
     assert [r['variant'] for r in rows] == ['learned', 'kmax1']
     assert all(r['updates'] == 30 and r['env_steps_per_s'] > 0 for r in rows)
+
+
+def test_sensitivity_evaluates_a_fixed_checkpoint_under_each_bandwidth(tmp_path, capsys):
+    ckpt = tmp_path / 'agent.pt'
+    assert main(['train', '--out', str(ckpt), '--eval-episodes', '0', '--no-progress',
+                 '--dqn', 'eval_interval=0'] + TINY) == 0
+    capsys.readouterr()
+    out_dir = tmp_path / 'sens'
+    assert main(['sensitivity', '--key', 'channel.bandwidth_hz', '--values', '3e5', '1e6',
+                 '--episodes', '40', '--checkpoint', str(ckpt), '--out-dir', str(out_dir)]) == 0
+    out = capsys.readouterr().out
+    assert 'channel.bandwidth_hz=3e5' in out and 'agent ' in out
+    assert 'trained' not in out  # nothing is trained in this mode
+    data = json.loads((out_dir / 'sensitivity.json').read_text())
+    assert data['agents'] == [str(ckpt)] and [r['value'] for r in data['rows']] == [3e5, 1e6]
+    slow, fast = data['rows']
+    # at 0.3 MHz a repetition near the SNR threshold needs N/(B log2(1 + SNR)) = 1.2 ms > T:
+    # fewer commands arrive, and the P-controllers on the very same episodes track worse
+    assert slow['p_controller_kmax1_success'] < fast['p_controller_kmax1_success']
+    assert 0 < slow['agent_transmissions_per_tti'] <= 10
+    assert {'agent_success', 'agent_ci95', 'ratio_agent'} <= set(slow)
+
+
+def test_sensitivity_names_a_value_that_makes_the_scenario_invalid(tmp_path, capsys):
+    out_dir = tmp_path / 'sens'
+    # 10 repetitions spaced 0.2 ms do not fit in a 1 ms TTI
+    assert main(['sensitivity', '--key', 'timing.repetition_interval_s', '--values', '5e-5',
+                 '2e-4', '--out-dir', str(out_dir)] + TINY) == 2
+    err = capsys.readouterr().err
+    assert "--values item '2e-4' of timing.repetition_interval_s" in err
+    assert 'not within one TTI' in err
+    assert not out_dir.exists()  # refused before anything ran
