@@ -89,6 +89,33 @@ def test_transmission_delay_is_shannon_log2():
     assert np.all(np.isinf(outcome.repetition.decode_time_s[~decoded]))
 
 
+def test_repetitions_overlap_on_the_air_at_the_start_geometry():
+    """docs/scenario.md: t_Tr of 73-366 us against T_rep = 0.1 ms (up to four overlap)."""
+    scenario = load_scenario()
+    channel = DownlinkChannel(scenario, np.random.default_rng(5))
+    start = np.array([scenario.geometry.uav_start_m])
+    link = channel.link_budget(start)
+    bits, bandwidth = 8 * scenario.channel.packet_bytes, scenario.channel.bandwidth_hz
+
+    def t_tr_us(snr):
+        return 1e6 * bits / (bandwidth * np.log2(1 + snr))
+
+    assert 10 * np.log10(link.mean_snr_los[0]) == pytest.approx(33.12, abs=0.01)
+    assert t_tr_us(link.mean_snr_los[0]) == pytest.approx(72.7, abs=0.1)
+    assert t_tr_us(link.mean_snr_nlos[0]) == pytest.approx(200.6, abs=0.1)
+    assert t_tr_us(10 ** (scenario.channel.snr_threshold_db / 10)) == pytest.approx(366.1,
+                                                                                   abs=0.1)
+    outcome = channel.transmit(np.repeat(start, 20_000, axis=0), np.full(20_000, 10))
+    snr = 10 ** (outcome.snr_db / 10)
+    decodable = t_tr_us(snr[snr > channel.snr_threshold])
+    assert np.percentile(decodable, 1) == pytest.approx(62, abs=1.5)
+    assert np.percentile(decodable, 99) == pytest.approx(355, abs=2)
+    t_rep_us = 1e6 * scenario.timing.repetition_interval_s
+    assert t_rep_us == 100
+    # repetitions starting at 0, 100, 200, 300 us are all still on the air at 350 us
+    assert int(np.ceil(decodable.max() / t_rep_us)) == 4
+
+
 def test_draws_do_not_depend_on_k_max():
     scenario = load_scenario()
     pos = np.tile(scenario.geometry.uav_start_m, (50, 1))

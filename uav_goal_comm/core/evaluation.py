@@ -59,8 +59,9 @@ def evaluate_policy(policy, scenario: Scenario, episodes: int = 1000,
     """Run ``episodes`` episodes of ``policy`` (anything with ``act(observation)``).
 
     Episodes run ``batch_size`` at a time (``batch_size=1`` draws exactly what a ROS run of
-    the same seed draws); the success probability of Eq. 12 is computed for every threshold
-    in ``thresholds_m`` (default: the scenario's d_th). ``distance_threshold_m`` is the d_th
+    the same seed draws); the success probability (our reading of Eq. 12: the share of
+    sub-samples with d <= d_th) is computed for every threshold in ``thresholds_m``
+    (default: the scenario's d_th). ``distance_threshold_m`` is the d_th
     of the reward V(d) (default: the scenario's). When ``episodes`` is not a multiple of
     ``batch_size`` the last batch's surplus episodes are simulated but not counted.
     """

@@ -1,4 +1,4 @@
-"""The task's value of a distance (Eqs. 10-11) and tracking success (Eq. 12)."""
+"""The task's value of a distance (Eqs. 10-11) and tracking success (our reading of Eq. 12)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,10 @@ def tracking_success(distance_m: np.ndarray, threshold_m: float) -> np.ndarray:
 
 
 def success_probability(distances_m: np.ndarray, thresholds_m) -> np.ndarray:
-    """Per-episode success probability of objective P1 over the N x L sub-samples.
+    """Per-episode success probability: the share of the N x L sub-samples with d <= d_th.
+
+    A reading, not Eq. 12 itself: objective P1 averages V(d) over the sub-samples; Fig. 2
+    plots a "probability of successful tracking", read here as the share with d <= d_th.
 
     Args:
       distances_m: (B, N, L) distances of B episodes.
