@@ -69,3 +69,16 @@ def test_update_to_data_ratio_is_a_knob_and_is_reported():
     assert record['updates_per_env_step'] == pytest.approx(60 / result.env_steps, abs=1e-6)
     with pytest.raises(ValueError, match='positive multiple of 1/8'):
         preset('tuned', TINY).with_update_to_data_ratio('1/16')
+
+
+def test_log_interval_gives_finer_curves_between_evaluations(tmp_path):
+    log = tmp_path / 'fine.csv'
+    train(load_scenario(), preset('tuned', TINY | {'log_interval': 10, 'eval_interval': 30}),
+          seed=3, log_csv=log)
+    rows = list(csv.DictReader(log.open()))
+    assert [int(r['updates']) for r in rows] == [10, 20, 30, 40, 50, 60]
+    assert [r['updates'] for r in rows if r['eval/success'] != ''] == ['30', '60']
+    acc = _scalars(tensorboard_dir(log))
+    assert len(acc.Scalars('losses/td_loss')) == 6 and len(acc.Scalars('eval/success')) == 2
+    with pytest.raises(ValueError, match='log_interval=7 must divide eval_interval=30'):
+        preset('tuned', TINY | {'log_interval': 7, 'eval_interval': 30})

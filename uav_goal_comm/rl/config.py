@@ -65,6 +65,9 @@ class DQNConfig:
     eval_interval: int = doc('gradient updates between periodic greedy evaluations, '
                              '0 disables [assumption]', 10_000)
     eval_episodes: int = doc('episodes per periodic evaluation [assumption]', 200)
+    log_interval: int = doc('gradient updates between log rows (CSV, TensorBoard, PNG); 0 logs '
+                            'at the periodic evaluations (or 10 rows without them); must '
+                            'divide eval_interval [option]', 0)
     select_best: bool = doc('return the network of the periodic evaluation (on the '
                             'validation seed, never the test seed) with the highest success '
                             'instead of the last one [option]', False)
@@ -94,10 +97,13 @@ class DQNConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 errors.append(f'{name}={value!r} (must be a positive integer)')
-        for name in ('learning_starts', 'eval_interval'):
+        for name in ('learning_starts', 'eval_interval', 'log_interval'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 errors.append(f'{name}={value!r} (must be a non-negative integer)')
+        if self.log_interval and self.eval_interval % self.log_interval:
+            errors.append(f'log_interval={self.log_interval} must divide eval_interval='
+                          f'{self.eval_interval}')
         if self.select_best and not self.eval_interval:
             errors.append('select_best=True needs eval_interval > 0')
         if self.max_grad_norm < 0:

@@ -150,8 +150,8 @@ def _train(scenario, config, seed, d_th, eval_seed, log_csv, progress, on_log):
     observation = env.reset()
     encoder.reset()
     features = encoder.encode(observation)
-    log_every = config.eval_interval if config.eval_interval else max(1, config.total_updates
-                                                                        // 10)
+    log_every = config.log_interval or config.eval_interval or max(1, config.total_updates
+                                                                   // 10)
     try:
         while updates < config.total_updates:
             epsilon = epsilon_at(config, updates)
@@ -187,7 +187,8 @@ def _train(scenario, config, seed, d_th, eval_seed, log_csv, progress, on_log):
                 if updates % log_every == 0 or updates == config.total_updates:
                     update_s += time.perf_counter() - t0
                     row = _log_row(updates, env_steps, start, epsilon, losses, qs, rewards)
-                    if config.eval_interval:
+                    if config.eval_interval and (updates % config.eval_interval == 0
+                                                 or updates == config.total_updates):
                         policy = DQNPolicy(online, spec, scenario)
                         result = evaluate_policy(policy, scenario, config.eval_episodes, [d_th],
                                                  batch_size=config.eval_episodes,
