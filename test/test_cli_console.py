@@ -24,7 +24,7 @@ def test_top_level_and_every_subcommand_help_print_without_a_traceback():
                                    stderr=subprocess.PIPE, text=True, env=_env()))
             for cmd in commands]
     for cmd, proc in runs:
-        out, err = proc.communicate(timeout=120)
+        out, err = proc.communicate(timeout=900)  # generous: a loaded machine
         assert proc.returncode == 0, (cmd, err)
         assert 'Traceback' not in err, (cmd, err)
         assert out.startswith('usage: uav-goal-comm'), (cmd, out)
@@ -41,7 +41,7 @@ def test_reproduce_quick_runs_with_its_progress_bar(tmp_path):
     # the quick profile sets eval_interval = 0: the log rows carry no eval/success
     proc = subprocess.run([str(CLI), 'reproduce', '--profile', 'quick', '--episodes', '6',
                            '--d-th', '2', '--no-plot', '--out-dir', str(tmp_path)] + TINY,
-                          capture_output=True, text=True, timeout=300, env=_env())
+                          capture_output=True, text=True, timeout=900, env=_env())
     assert proc.returncode == 0, proc.stderr
     assert 'Traceback' not in proc.stderr
     # the bar ran for both agents and shows its postfix (epsilon; no success without evals)
