@@ -39,7 +39,7 @@ def test_evaluate_names_a_corrupt_checkpoint(tmp_path, capsys):
 
 def test_reproduce_quick_writes_table_and_figure_then_reuses_checkpoints(tmp_path, capsys):
     args = ['reproduce', '--profile', 'quick', '--episodes', '8', '--d-th', '1', '2',
-            '--out-dir', str(tmp_path), '--no-progress'] + TINY
+            '--out-dir', str(tmp_path), '--no-progress', '--workers', '1'] + TINY
     assert main(args) == 0
     out = capsys.readouterr().out
     assert '(paper 1.54x)' in out and '(paper 2.06x)' in out

@@ -18,9 +18,11 @@ from __future__ import annotations
 
 import argparse
 import csv
+from dataclasses import dataclass
 import json
 from pathlib import Path
 import time
+from typing import Any
 
 import numpy as np
 
@@ -36,9 +38,14 @@ from uav_goal_comm.experiments.deepp_common import dqn_config_from_args
 from uav_goal_comm.experiments.deepp_common import ratio
 from uav_goal_comm.experiments.deepp_common import variant_scenario
 from uav_goal_comm.experiments.deepp_common import VARIANTS
+from uav_goal_comm.experiments.sweep import add_sweep_arguments
+from uav_goal_comm.experiments.sweep import run_tasks
+from uav_goal_comm.experiments.sweep import sweep_session
+from uav_goal_comm.experiments.sweep import Task
 from uav_goal_comm.rl.checkpoint import CheckpointError
 from uav_goal_comm.rl.checkpoint import load_checkpoint
 from uav_goal_comm.rl.policy import DQNPolicy
+from uav_goal_comm.rl.trainer import LOG_FIELDS
 from uav_goal_comm.rl.trainer import train
 
 THRESHOLDS_M = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
@@ -77,6 +84,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--no-plot', action='store_true')
     parser.add_argument('--no-progress', action='store_true')
     add_dqn_arguments(parser)
+    add_sweep_arguments(parser)
     add_scenario_arguments(parser)
 
 
@@ -107,7 +115,8 @@ def run(args: argparse.Namespace) -> int:
 
     k_limit = scenario.k_cap
     rows, train_wall = compute_curves(scenario, config, thresholds, agents, args.train_seed,
-                                      episodes, ckpt_dir, args.retrain, not args.no_progress)
+                                      episodes, ckpt_dir, args.retrain, not args.no_progress,
+                                      workers=args.workers, ray_address=args.ray_address)
 
     table = _table(rows, thresholds, scenario, config, args, episodes, agents, k_limit)
     table['train_wall_s'] = train_wall
@@ -124,8 +133,24 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+@dataclass(frozen=True)
+class CurveJob:
+    """Every curve of Fig. 2 for one scenario: what :func:`compute_curves_many` computes."""
+
+    scenario: Any
+    config: Any
+    thresholds: tuple
+    agents: str            #: 'per_threshold' or 'shared'
+    train_seed: int
+    episodes: int
+    ckpt_dir: Path
+    retrain: bool = False
+    prefix: str = ''       #: prepended to the sweep keys (several jobs in one sweep)
+
+
 def compute_curves(scenario, config, thresholds, agents: str, train_seed: int, episodes: int,
-                   ckpt_dir: Path, retrain: bool = False, progress: bool = False
+                   ckpt_dir: Path, retrain: bool = False, progress: bool = False, *,
+                   workers: int | None = 1, ray_address: str | None = None
                    ) -> tuple[dict, dict]:
     """Every curve of Fig. 2 -> ({curve: {success_mean, success_ci95, ...}}, train wall s).
 
@@ -133,51 +158,118 @@ def compute_curves(scenario, config, thresholds, agents: str, train_seed: int, e
     evaluated on the same ``episodes`` episodes of ``scenario.seed`` (paired comparison: the
     K_max = 1 agent acts in the full scenario's env, whose channel draws K_cap repetitions
     per TTI whatever K_max is asked, so it sees the very draws the other curves see).
+    Each training and each evaluation is a task of the sweep engine (``workers``,
+    ``ray_address``: see :func:`uav_goal_comm.experiments.sweep.run_tasks`).
     """
-    k_limit = scenario.k_cap
-    rows = {}
-    train_wall = {}
-    baselines = {
-        'p_controller_kmax1': PController(scenario, k_max=1),
-        'p_controller_kmax_limit': PController(scenario, k_max=k_limit),
-        'velocity_oracle': VelocityOracle(scenario),
-    }
-    for name, policy in baselines.items():
-        rows[name] = _curve(evaluate_policy(policy, scenario, episodes, thresholds))
+    job = CurveJob(scenario, config, tuple(thresholds), agents, train_seed, episodes,
+                   Path(ckpt_dir), retrain)
+    return compute_curves_many([job], progress, workers=workers, ray_address=ray_address)[0]
 
-    train_thresholds = thresholds if agents == 'per_threshold' else (
-        float(scenario.task.distance_threshold_m),)
-    for variant in VARIANTS:
-        vscenario = variant_scenario(scenario, variant)
+
+def compute_curves_many(jobs, progress: bool = False, *, workers: int | None = 1,
+                        ray_address: str | None = None) -> list[tuple[dict, dict]]:
+    """:func:`compute_curves` for several jobs in one sweep: two rounds of tasks.
+
+    Round 1: the trainings of every agent not in the cache (longest first: learned K_max,
+    then K_max = 1) and the baselines' evaluations. The driver saves each trained agent
+    (checkpoint and CSV log) as today. Round 2: the DeepP evaluations. Results are keyed,
+    so the tables do not depend on the order in which tasks finish.
+    """
+    in_process = workers == 1 and ray_address is None
+    trainings, evaluations, agents = [], [], []
+    for n, job in enumerate(jobs):
+        scenario, thresholds = job.scenario, tuple(job.thresholds)
+        baselines = {
+            'p_controller_kmax1': PController(scenario, k_max=1),
+            'p_controller_kmax_limit': PController(scenario, k_max=scenario.k_cap),
+            'velocity_oracle': VelocityOracle(scenario),
+        }
+        for name, policy in baselines.items():
+            evaluations.append(Task(f'{job.prefix}evaluate {name}', evaluate_curve,
+                                    {'policy': policy, 'scenario': scenario,
+                                     'episodes': job.episodes, 'thresholds': thresholds}))
+        train_thresholds = thresholds if job.agents == 'per_threshold' else (
+            float(scenario.task.distance_threshold_m),)
+        for variant in VARIANTS:
+            vscenario = variant_scenario(scenario, variant)
+            for d_th in train_thresholds:
+                path = job.ckpt_dir / f'deepp_{variant}_dth{d_th:g}.pt'
+                key = f'{job.prefix}train {variant} d_th={d_th:g}'
+                policy = None if job.retrain else _cached(path, vscenario, job.config,
+                                                          job.train_seed, d_th)
+                if policy is not None:
+                    print(f'  reusing {path}')
+                else:
+                    trainings.append((VARIANTS.index(variant), Task(key, train_agent, {
+                        'scenario': vscenario, 'config': job.config, 'seed': job.train_seed,
+                        'distance_threshold_m': d_th,
+                        'progress': progress and in_process})))
+                agents.append((n, variant, d_th, path, key, policy))
+    # learned-K_max agents take ~3x as long as K_max = 1 ones: start them first
+    trainings = [task for _, task in sorted(trainings, key=lambda pair: pair[0])]
+    sweep = {'workers': workers, 'ray_address': ray_address, 'progress': progress}
+    with sweep_session(workers, ray_address):
+        done = run_tasks(trainings + evaluations, desc='reproduce: train/evaluate', **sweep)
+        train_wall = [{} for _ in jobs]
         policies = {}
-        for d_th in train_thresholds:
-            path = ckpt_dir / f'deepp_{variant}_dth{d_th:g}.pt'
-            policy = _cached(path, vscenario, config, train_seed, d_th) \
-                if not retrain else None
+        for n, variant, d_th, path, key, policy in agents:
             if policy is None:
-                result = train(vscenario, config, train_seed, distance_threshold_m=d_th,
-                               log_csv=path.with_suffix('.csv'),
-                               progress=progress)
+                result = done[key]
                 result.save(path, command=command_line())
-                train_wall[f'{variant}@{d_th:g}'] = round(result.wall_s, 2)
+                write_log_csv(path.with_suffix('.csv'), result.history)
+                train_wall[n][f'{variant}@{d_th:g}'] = round(result.wall_s, 2)
                 print(f'  trained {path.name}: {result.wall_s:.1f} s')
                 policy = result.policy()
+            policies[n, variant, d_th] = policy
+        deepp = []
+        for n, job in enumerate(jobs):
+            thresholds = tuple(job.thresholds)
+            for variant in VARIANTS:
+                if job.agents == 'shared':
+                    d_th = float(job.scenario.task.distance_threshold_m)
+                    points = [(f'{job.prefix}evaluate deepp_{variant}', d_th, thresholds)]
+                else:
+                    points = [(f'{job.prefix}evaluate deepp_{variant} d_th={t:g}', t, (t,))
+                              for t in thresholds]
+                for key, d_th, at in points:
+                    deepp.append(Task(key, evaluate_curve, {
+                        'policy': policies[n, variant, d_th], 'scenario': job.scenario,
+                        'episodes': job.episodes, 'thresholds': at}))
+        done.update(run_tasks(deepp, desc='reproduce: evaluate DeepP', **sweep))
+    out = []
+    for n, job in enumerate(jobs):
+        rows = {name: done[f'{job.prefix}evaluate {name}']
+                for name in ('p_controller_kmax1', 'p_controller_kmax_limit', 'velocity_oracle')}
+        for variant in VARIANTS:
+            name = f'deepp_{variant}'
+            if job.agents == 'shared':
+                rows[name] = done[f'{job.prefix}evaluate {name}']
             else:
-                print(f'  reusing {path}')
-            policies[d_th] = policy
-        name = f'deepp_{variant}'
-        if agents == 'shared':
-            rows[name] = _curve(evaluate_policy(policies[train_thresholds[0]], scenario,
-                                                episodes, thresholds))
-        else:
-            per = [evaluate_policy(policies[t], scenario, episodes, [t]) for t in thresholds]
-            rows[name] = {
-                'success_mean': [float(r.success_mean[0]) for r in per],
-                'success_ci95': [float(r.success_ci95[0]) for r in per],
-                'transmissions_per_tti': [r.transmissions_per_tti for r in per],
-                'decode_rate': [r.decode_rate for r in per]}
+                per = [done[f'{job.prefix}evaluate {name} d_th={t:g}'] for t in job.thresholds]
+                rows[name] = {field: [p[field][0] for p in per] for field in per[0]}
+        out.append((rows, train_wall[n]))
+    return out
 
-    return rows, train_wall
+
+def train_agent(scenario, config, seed: int, distance_threshold_m: float,
+                progress: bool = False):
+    """One sweep task: train one DeepP agent (the driver saves it)."""
+    return train(scenario, config, seed, distance_threshold_m=distance_threshold_m,
+                 progress=progress)
+
+
+def evaluate_curve(policy, scenario, episodes: int, thresholds) -> dict:
+    """One sweep task: one curve (or one point of it) on ``episodes`` episodes."""
+    return _curve(evaluate_policy(policy, scenario, episodes, list(thresholds)))
+
+
+def write_log_csv(path: Path, history: list) -> None:
+    """The training log the trainer writes with ``log_csv`` (same rows, same columns)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open('w', newline='') as f:
+        writer = csv.DictWriter(f, fieldnames=LOG_FIELDS)
+        writer.writeheader()
+        writer.writerows(history)
 
 
 def _curve(result) -> dict:

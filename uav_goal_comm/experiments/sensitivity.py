@@ -22,7 +22,9 @@ from uav_goal_comm.experiments.deepp_common import command_line
 from uav_goal_comm.experiments.deepp_common import DEFAULT_TRAIN_SEED
 from uav_goal_comm.experiments.deepp_common import dqn_config_from_args
 from uav_goal_comm.experiments.deepp_common import ratio
-from uav_goal_comm.experiments.reproduce import compute_curves
+from uav_goal_comm.experiments.reproduce import compute_curves_many
+from uav_goal_comm.experiments.reproduce import CurveJob
+from uav_goal_comm.experiments.sweep import add_sweep_arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,7 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--train-seed', type=int, default=DEFAULT_TRAIN_SEED)
     parser.add_argument('--out-dir', type=Path, default=Path('results/sensitivity'))
     parser.add_argument('--retrain', action='store_true')
+    parser.add_argument('--no-progress', action='store_true')
     add_dqn_arguments(parser)
+    add_sweep_arguments(parser)
     add_scenario_arguments(parser)
 
 
@@ -58,11 +62,14 @@ def run(args: argparse.Namespace) -> int:
             raise ScenarioError(f'--values item {text!r} is not valid YAML: {exc}') from None
         scenarios.append((text, value, base.with_overrides(
             {args.key: value, 'task.distance_threshold_m': args.d_th})))
-    for text, value, scenario in scenarios:
-        slug = str(text).replace('/', '_')
-        curves, _ = compute_curves(scenario, config, (args.d_th,), 'shared', args.train_seed,
-                                   args.episodes, args.out_dir / args.key / slug,
-                                   args.retrain)
+    # every training and evaluation of every value is one task of one sweep
+    jobs = [CurveJob(scenario, config, (args.d_th,), 'shared', args.train_seed, args.episodes,
+                     args.out_dir / args.key / str(text).replace('/', '_'), args.retrain,
+                     prefix=f'{args.key}={text}: ')
+            for text, _, scenario in scenarios]
+    results = compute_curves_many(jobs, not args.no_progress, workers=args.workers,
+                                  ray_address=args.ray_address)
+    for (text, value, _), (curves, _) in zip(scenarios, results):
         p1 = curves['p_controller_kmax1']['success_mean'][0]
         row = {'value': value, **{f'{n}_success': c['success_mean'][0]
                                   for n, c in curves.items()},

@@ -1,0 +1,186 @@
+"""Start and stop Ray nodes (``ray start --block``) with every port chosen up front.
+
+The sweep engine's local Ray instance is a one-node cluster started here, and the two-host
+tests start a head and a worker the same way inside network namespaces. Why not plain
+``ray.init()``: Ray 2.60's raylet waits a hard-coded 15 s for its agents to report ports
+they picked themselves and aborts the node when they are late (ray-project/ray#65983),
+which happens on a loaded machine; with the ports given, it does not wait. The instance
+also gets its own ``--temp-dir``, so a plain ``ray.init()`` of someone else on this
+machine never joins it (Ray records the last ``ray start`` there).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+
+#: the ports a node needs besides the worker range; each gets an explicit value
+_NODE_PORT_OPTIONS = ('--node-manager-port', '--object-manager-port',
+                      '--dashboard-agent-grpc-port', '--dashboard-agent-listen-port',
+                      '--metrics-export-port', '--runtime-env-agent-port')
+
+
+def free_ports(n: int, host: str = '127.0.0.1') -> list[int]:
+    """``n`` distinct TCP ports free on ``host`` right now (bound, then released)."""
+    sockets = []
+    try:
+        for _ in range(n):
+            s = socket.socket()
+            s.bind((host, 0))
+            sockets.append(s)
+        return [s.getsockname()[1] for s in sockets]
+    finally:
+        for s in sockets:
+            s.close()
+
+
+def ray_executable() -> str:
+    """The ``ray`` CLI of this interpreter's environment."""
+    candidate = Path(sys.executable).with_name('ray')
+    return str(candidate) if candidate.exists() else 'ray'
+
+
+def node_command(*, node_ip: str, num_cpus: int, temp_dir: str, head_port: int | None = None,
+                 head_address: str | None = None, ports: list[int] | None = None
+                 ) -> list[str]:
+    """``ray start --block`` for a head (``head_port``) or a worker (``head_address``).
+
+    ``ports`` are the node's own ports, in the order of ``_NODE_PORT_OPTIONS``; default:
+    free ones on ``node_ip``.
+    """
+    if (head_port is None) == (head_address is None):
+        raise ValueError('give exactly one of head_port (a head) and head_address (a worker)')
+    wanted = len(_NODE_PORT_OPTIONS)
+    ports = list(ports) if ports is not None else free_ports(wanted, node_ip)
+    if len(ports) != wanted:
+        raise ValueError(f'need {wanted} ports, got {len(ports)}')
+    cmd = [ray_executable(), 'start', '--block', '--disable-usage-stats',
+           '--include-dashboard=false', f'--node-ip-address={node_ip}',
+           f'--num-cpus={num_cpus}', f'--temp-dir={temp_dir}']
+    if head_port is not None:
+        cmd += ['--head', f'--port={head_port}']
+    else:
+        cmd += [f'--address={head_address}']
+    cmd += [f'{option}={port}' for option, port in zip(_NODE_PORT_OPTIONS, ports)]
+    return cmd
+
+
+class RayNode:
+    """One ``ray start --block`` process (its own process group); :meth:`stop` ends it all."""
+
+    def __init__(self, cmd: list[str], log_path: str | Path, env: dict | None = None):
+        self.cmd = cmd
+        self.log_path = Path(log_path)
+        self._log = self.log_path.open('w')
+        self.process = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,
+                                        stdin=subprocess.DEVNULL, env=env,
+                                        start_new_session=True)
+
+    def log_tail(self, lines: int = 15) -> str:
+        try:
+            return '\n'.join(self.log_path.read_text().splitlines()[-lines:])
+        except OSError:
+            return ''
+
+    def wait_until(self, ready, timeout_s: float, what: str) -> None:
+        """Poll ``ready()`` until true; a dead node or the timeout is a RuntimeError."""
+        deadline = time.monotonic() + timeout_s
+        while not ready():
+            if self.process.poll() is not None:
+                raise RuntimeError(f'{what}: `ray start` exited with code '
+                                   f'{self.process.returncode}:\n{self.log_tail()}')
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'{what}: not up after {timeout_s:.0f} s:\n'
+                                   f'{self.log_tail()}')
+            time.sleep(0.2)
+
+    def stop(self, timeout_s: float = 15.0) -> None:
+        """SIGTERM (``ray start --block`` then stops its node), SIGKILL its group if late."""
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                pass
+        try:  # raylet, GCS, workers: the process group of the node, by its id
+            os.killpg(self.process.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        if self.process.poll() is None:
+            self.process.wait(5)
+        self._log.close()
+
+
+def use_token_auth() -> None:
+    """Ray token authentication for this process and the Ray processes it starts.
+
+    Ray 2.60 enables it by default for a new ``ray.init()`` cluster and for ``ray start``
+    when a token exists (``~/.ray/auth_token``), but not for a driver joining an explicit
+    address: this sets ``RAY_AUTH_MODE=token`` unless the user chose a mode, and has Ray
+    make a token if there is none (``ray get-auth-token --generate``; it is never read
+    here). Every node of a cluster needs the same token (copy the file, or set
+    ``RAY_AUTH_TOKEN``).
+    """
+    if os.environ.get('RAY_AUTH_MODE'):
+        return
+    have_token = (os.environ.get('RAY_AUTH_TOKEN') or os.environ.get('RAY_AUTH_TOKEN_PATH')
+                  or (Path.home() / '.ray' / 'auth_token').is_file())
+    if not have_token:
+        subprocess.run([ray_executable(), 'get-auth-token', '--generate'], check=True,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    os.environ['RAY_AUTH_MODE'] = 'token'
+    if 'ray' in sys.modules:  # Ray caches its config at import: refresh it, as Ray does
+        from ray._raylet import Config
+        Config.initialize('')
+
+
+def reachable(host: str, port: int, timeout_s: float = 1.0) -> bool:
+    try:
+        socket.create_connection((host, port), timeout=timeout_s).close()
+    except OSError:
+        return False
+    return True
+
+
+class LocalCluster:
+    """A one-node Ray cluster on 127.0.0.1 for one command (the sweep engine's default).
+
+    A start that fails is tried again (``attempts`` in all): on a loaded machine the
+    raylet's 15 s wait for its agent (see the module docstring) can run out.
+    """
+
+    def __init__(self, num_cpus: int, start_timeout_s: float = 180.0, attempts: int = 3):
+        use_token_auth()
+        for attempt in range(1, attempts + 1):
+            self.temp_dir = tempfile.mkdtemp(prefix='ugc_ray_', dir='/tmp')  # short: sockets
+            self.port = free_ports(1)[0]
+            self.address = f'127.0.0.1:{self.port}'
+            cmd = node_command(node_ip='127.0.0.1', num_cpus=num_cpus,
+                               temp_dir=self.temp_dir, head_port=self.port)
+            self.node = RayNode(cmd, Path(self.temp_dir) / 'ray_start.log')
+            try:
+                self.node.wait_until(lambda: 'Ray runtime started' in self.node.log_tail(200),
+                                     start_timeout_s, f'local Ray head at {self.address}')
+                return
+            except RuntimeError as exc:
+                self.stop()
+                if attempt == attempts:
+                    raise RuntimeError(
+                        f'Ray did not start in {attempts} attempts (load average '
+                        f'{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; Ray 2.60 gives '
+                        'its node agent 15 s to start, ray-project/ray#65983): '
+                        f'{exc}') from None
+            except BaseException:
+                self.stop()
+                raise
+
+    def stop(self) -> None:
+        self.node.stop()
+        shutil.rmtree(self.temp_dir, ignore_errors=True)
