@@ -20,6 +20,10 @@
 #   --grace S           when a node fails, wait up to S wall seconds for the others to stop
 #                       on their own (the clock aborts the run, metrics writes the partial
 #                       summary) before stopping them (default 20)
+#   --nodes LIST        start only these nodes, comma-separated (default: all six); the
+#                       others run elsewhere, e.g. another host on the same domain id:
+#                       --nodes sim_clock,bs_agent,metrics here, --nodes channel,uav,target
+#                       there (see docs/ros_graph.md, "Two hosts")
 set -euo pipefail
 
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -29,7 +33,7 @@ python=$venv/bin/python
 [[ -x $python ]] || python=$(command -v python3 || true)
 nodes=(sim_clock channel uav target metrics bs_agent)
 
-policy=p_controller checkpoint='' episodes='' seed='' namespace='' executor=''
+policy=p_controller checkpoint='' episodes='' seed='' namespace='' executor='' subset=''
 domain_id=${ROS_DOMAIN_ID:-0} timeout_s=0 output_dir='' grace_s=20
 params=$root/config/ros_params.yaml
 [[ -f $params ]] || params=$root/share/uav_goal_comm/config/ros_params.yaml
@@ -51,6 +55,7 @@ while [[ $# -gt 0 ]]; do
     --executor) need "$@"; executor=$2; shift 2 ;;
     --timeout) need "$@"; timeout_s=$2; shift 2 ;;
     --grace) need "$@"; grace_s=$2; shift 2 ;;
+    --nodes) need "$@"; subset=$2; shift 2 ;;
     policy:=*) policy=${1#*:=}; shift ;;
     checkpoint:=*) checkpoint=${1#*:=}; shift ;;
     episodes:=*) episodes=${1#*:=}; shift ;;
@@ -67,6 +72,17 @@ done
 [[ $grace_s =~ ^[0-9]+$ ]] || die "--grace must be whole seconds, got '$grace_s'"
 [[ -f $params ]] || die "params file not found: $params"
 [[ -n $python && -x $python ]] || die "no Python: run launch_scripts/setup.sh first"
+if [[ -n $subset ]]; then
+  IFS=, read -ra wanted <<<"$subset"
+  for w in "${wanted[@]}"; do
+    [[ " ${nodes[*]} " == *" $w "* ]] || die "--nodes: unknown node '$w' (known: ${nodes[*]})"
+  done
+  chosen=()
+  for node in "${nodes[@]}"; do [[ " ${wanted[*]} " == *" $node "* ]] && chosen+=("$node"); done
+  [[ ${#chosen[@]} -gt 0 ]] || die "--nodes: no node named in '$subset'"
+  nodes=("${chosen[@]}")
+fi
+has_node() { [[ " ${nodes[*]} " == *" $1 "* ]]; }
 
 # where the node executables are: colcon/ament (lib/uav_goal_comm) or the venv (bin)
 bin_dir=${UAV_GOAL_COMM_BIN:-}
@@ -196,6 +212,10 @@ while [[ ${#rc_of[@]} -lt ${#nodes[@]} ]]; do
   sleep 0.1
 done
 
+if ! has_node metrics; then  # the summary is written where metrics runs
+  echo "run_all: ${nodes[*]} finished; the summary is written where metrics runs"
+  exit 0
+fi
 [[ -f $output_dir/summary.json ]] || { echo "run_all: metrics wrote no summary" >&2; exit 1; }
 if ! "$python" -c 'import json, sys; sys.exit(json.load(open(sys.argv[1])).get("failed", True))' \
     "$output_dir/summary.json"; then
