@@ -1,12 +1,14 @@
-"""Start and stop Ray nodes (``ray start --block``) with every port chosen up front.
+"""Start and stop Ray nodes (``ray start --block``) with their ports chosen up front.
 
 The sweep engine's local Ray instance is a one-node cluster started here, and the two-host
 tests start a head and a worker the same way inside network namespaces. Why not plain
-``ray.init()``: Ray 2.60's raylet waits a hard-coded 15 s for its agents to report ports
-they picked themselves and aborts the node when they are late (ray-project/ray#65983),
-which happens on a loaded machine; with the ports given, it does not wait. The instance
-also gets its own ``--temp-dir``, so a plain ``ray.init()`` of someone else on this
-machine never joins it (Ray records the last ``ray start`` there).
+``ray.init()``: Ray 2.60's raylet gives its node agent a hard-coded 15 s to report its ports
+and aborts the node when it is late (ray-project/ray#65983), which happens on a loaded
+machine (measured here at load average 20-40 on 2 cores); a node started here is stopped
+and started again (:func:`start_node`). The ports given up front spare the raylet some of
+these waits (not the agent's HTTP port, which it always waits for). The local instance also
+gets its own ``--temp-dir``, so a plain ``ray.init()`` of someone else on this machine never
+joins it (Ray records the last ``ray start`` there).
 """
 
 from __future__ import annotations
@@ -62,10 +64,10 @@ def node_command(*, node_ip: str, num_cpus: int, temp_dir: str, head_port: int |
     if len(ports) != wanted:
         raise ValueError(f'need {wanted} ports, got {len(ports)}')
     cmd = [ray_executable(), 'start', '--block', '--disable-usage-stats',
-           '--include-dashboard=false', f'--node-ip-address={node_ip}',
+           f'--node-ip-address={node_ip}',
            f'--num-cpus={num_cpus}', f'--temp-dir={temp_dir}']
     if head_port is not None:
-        cmd += ['--head', f'--port={head_port}']
+        cmd += ['--head', f'--port={head_port}', '--include-dashboard=false']
     else:
         cmd += [f'--address={head_address}']
     cmd += [f'{option}={port}' for option, port in zip(_NODE_PORT_OPTIONS, ports)]
@@ -88,6 +90,9 @@ class RayNode:
             return '\n'.join(self.log_path.read_text().splitlines()[-lines:])
         except OSError:
             return ''
+
+    def started(self) -> bool:
+        return 'Ray runtime started' in self.log_tail(200)
 
     def wait_until(self, ready, timeout_s: float, what: str) -> None:
         """Poll ``ready()`` until true; a dead node or the timeout is a RuntimeError."""
@@ -149,37 +154,46 @@ def reachable(host: str, port: int, timeout_s: float = 1.0) -> bool:
     return True
 
 
-class LocalCluster:
-    """A one-node Ray cluster on 127.0.0.1 for one command (the sweep engine's default).
+def start_node(cmd: list[str], log_path: str | Path, env: dict | None = None,
+               attempts: int = 3, timeout_s: float = 180.0) -> RayNode:
+    """Start a ``ray start --block`` node and wait until it is up; try ``attempts`` times.
 
-    A start that fails is tried again (``attempts`` in all): on a loaded machine the
-    raylet's 15 s wait for its agent (see the module docstring) can run out.
+    On a loaded machine the raylet's 15 s wait for its agent (module docstring) can run
+    out; the node is then stopped (its whole process group) and started again.
     """
+    for attempt in range(1, attempts + 1):
+        node = RayNode(cmd, log_path, env=env)
+        try:
+            node.wait_until(node.started, timeout_s, f'Ray node (log {log_path})')
+            return node
+        except RuntimeError as exc:
+            node.stop()
+            if attempt == attempts:
+                raise RuntimeError(
+                    f'Ray did not start in {attempts} attempts (load average '
+                    f'{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; Ray 2.60 gives its '
+                    f'node agent 15 s to start, ray-project/ray#65983): {exc}') from None
+        except BaseException:
+            node.stop()
+            raise
+    raise AssertionError('unreachable')
 
-    def __init__(self, num_cpus: int, start_timeout_s: float = 180.0, attempts: int = 3):
+
+class LocalCluster:
+    """A one-node Ray cluster on 127.0.0.1 for one command (the sweep engine's default)."""
+
+    def __init__(self, num_cpus: int):
         use_token_auth()
-        for attempt in range(1, attempts + 1):
-            self.temp_dir = tempfile.mkdtemp(prefix='ugc_ray_', dir='/tmp')  # short: sockets
-            self.port = free_ports(1)[0]
-            self.address = f'127.0.0.1:{self.port}'
-            cmd = node_command(node_ip='127.0.0.1', num_cpus=num_cpus,
-                               temp_dir=self.temp_dir, head_port=self.port)
-            self.node = RayNode(cmd, Path(self.temp_dir) / 'ray_start.log')
-            try:
-                self.node.wait_until(lambda: 'Ray runtime started' in self.node.log_tail(200),
-                                     start_timeout_s, f'local Ray head at {self.address}')
-                return
-            except RuntimeError as exc:
-                self.stop()
-                if attempt == attempts:
-                    raise RuntimeError(
-                        f'Ray did not start in {attempts} attempts (load average '
-                        f'{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; Ray 2.60 gives '
-                        'its node agent 15 s to start, ray-project/ray#65983): '
-                        f'{exc}') from None
-            except BaseException:
-                self.stop()
-                raise
+        self.temp_dir = tempfile.mkdtemp(prefix='ugc_ray_', dir='/tmp')  # short: unix sockets
+        self.port = free_ports(1)[0]
+        self.address = f'127.0.0.1:{self.port}'
+        cmd = node_command(node_ip='127.0.0.1', num_cpus=num_cpus, temp_dir=self.temp_dir,
+                           head_port=self.port)
+        try:
+            self.node = start_node(cmd, Path(self.temp_dir) / 'ray_start.log')
+        except BaseException:
+            shutil.rmtree(self.temp_dir, ignore_errors=True)
+            raise
 
     def stop(self) -> None:
         self.node.stop()
