@@ -1,5 +1,6 @@
 """The sweep engine on a real local Ray: same results as in-process, retries, named failures."""
 
+import argparse
 import json
 import os
 from pathlib import Path
@@ -7,6 +8,7 @@ import time
 
 import pytest
 
+from uav_goal_comm.experiments.sweep import add_sweep_arguments
 from uav_goal_comm.experiments.sweep import run_tasks
 from uav_goal_comm.experiments.sweep import sweep_session
 from uav_goal_comm.experiments.sweep import Task
@@ -45,6 +47,18 @@ def _crashes_first(marker):
 
 def _always_fails(x):
     raise ValueError(f'bad value {x}')
+
+
+def test_workers_option_defaults_to_all_cores_and_rejects_nonsense(capsys):
+    parser = argparse.ArgumentParser()
+    add_sweep_arguments(parser)
+    args = parser.parse_args([])
+    assert args.workers is None and args.ray_address is None  # None: all cores, on Ray
+    assert parser.parse_args(['--workers', '3']).workers == 3
+    for bad in ('0', '-2', 'two'):
+        with pytest.raises(SystemExit):
+            parser.parse_args(['--workers', bad])
+        assert f"must be a positive integer, got '{bad}'" in capsys.readouterr().err
 
 
 # these two run before the module's shared session starts

@@ -108,6 +108,13 @@ def test_namespaces_are_removed_and_isolated(two_hosts):
     assert a.netns in listed and b.netns in listed
 
 
+def test_run_all_nodes_names_an_unknown_node():
+    proc = subprocess.run(['bash', str(RUN_ALL), '--nodes', 'sim_clock,radar'],
+                          capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 2
+    assert "--nodes: unknown node 'radar' (known: sim_clock channel uav target" in proc.stderr
+
+
 # --- Ray: a head in one namespace, a worker in the other ------------------------------------
 
 TINY = ['--dqn', 'total_updates=40', '--dqn', 'learning_starts=64', '--dqn', 'num_envs=16',
