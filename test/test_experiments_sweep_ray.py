@@ -24,7 +24,7 @@ def _slow_square(x, sleep_s):
 
 def _torch_threads_and_pid():
     import torch
-    return torch.get_num_threads(), os.getpid()
+    return torch.get_num_threads(), os.getpid(), os.nice(0)
 
 
 def _fails_first(marker):
@@ -99,8 +99,10 @@ def test_results_equal_in_process_whatever_the_completion_order(ray_session, cap
 def test_one_torch_thread_per_task_in_several_workers(ray_session):
     tasks = [Task(f't{i}', _torch_threads_and_pid) for i in range(6)]
     results = run_tasks(tasks, workers=2, progress=False)
-    assert {threads for threads, _ in results.values()} == {1}
-    assert all(pid != os.getpid() for _, pid in results.values())
+    assert {threads for threads, _, _ in results.values()} == {1}
+    assert all(pid != os.getpid() for _, pid, _ in results.values())
+    # the tasks run at this process's priority (Ray's default would be 15 steps lower)
+    assert {nice for _, _, nice in results.values()} == {os.nice(0)}
 
 
 def test_failed_task_retried_once(ray_session, tmp_path, capsys):

@@ -78,6 +78,11 @@ class RayNode:
     """One ``ray start --block`` process (its own process group); :meth:`stop` ends it all."""
 
     def __init__(self, cmd: list[str], log_path: str | Path, env: dict | None = None):
+        # Ray runs its workers 15 niceness steps below the node by default (to keep its own
+        # processes responsive); here the tasks are the work: at the node's niceness, a
+        # loaded machine would otherwise starve them (measured: ~7% of a core each)
+        env = dict(os.environ if env is None else env)
+        env.setdefault('RAY_worker_niceness', '0')
         self.cmd = cmd
         self.log_path = Path(log_path)
         self._log = self.log_path.open('w')
