@@ -9,9 +9,9 @@ is the same for any number of workers.
 This module is the only place that knows how tasks are executed:
 
 - ``workers == 1`` without a cluster address: one after another in this process. No Ray
-  start-up (~2-4 s here), no pickling, tracebacks and the trainer's progress bar as usual;
-  the results are the same as on Ray because every task runs with one torch thread either
-  way.
+  start-up (2-5 s on an idle machine, 20-50 s measured on this loaded one), no pickling,
+  tracebacks and the trainer's progress bar as usual; the results are the same as on Ray
+  because every task runs with one torch thread either way.
 - otherwise on Ray: a local one-node Ray cluster started for the command on 127.0.0.1 with
   ``workers`` CPUs (``None``: all cores; see :mod:`.ray_nodes`), or the cluster at
   ``ray_address`` (``None`` workers: all its CPUs). Each task is a Ray task of one CPU
