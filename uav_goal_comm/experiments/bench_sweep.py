@@ -98,13 +98,19 @@ def main(argv: list[str] | None = None) -> int:
         save()
     speedup = runs[1]['wall_s'] / runs[2]['wall_s']
     identical = runs[1]['curves'] == runs[2]['curves']
+    # two workers cannot be more than 2x as fast: beyond that (with 10% slack) the two runs
+    # got different shares of the CPU (the load moved), and the ratio measures the load
+    valid = speedup <= 2 * 1.1
     summary.update({'speedup_workers2_vs_1': speedup, 'target': SPEEDUP_TARGET,
-                    'met_target': speedup >= SPEEDUP_TARGET, 'tables_identical': identical,
-                    'load_average_at_end': os.getloadavg()})
+                    'measurement_valid': valid,
+                    'met_target': valid and speedup >= SPEEDUP_TARGET,
+                    'tables_identical': identical, 'load_average_at_end': os.getloadavg()})
     save()
+    verdict = ('met' if speedup >= SPEEDUP_TARGET else 'NOT met') if valid else (
+        'unmeasurable: above the 2x two workers can give, the runs had different CPU shares')
     print(f'speed-up --workers 2 vs 1: {speedup:.2f}x (target >= {SPEEDUP_TARGET}x: '
-          f'{"met" if speedup >= SPEEDUP_TARGET else "NOT met"}); tables identical: '
-          f'{identical}; load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores')
+          f'{verdict}); tables identical: {identical}; load average now '
+          f'{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores')
     print(f'wrote {args.out}')
     return 0 if identical else 1
 
