@@ -22,6 +22,7 @@ from uav_goal_comm.core.policies import PController
 from uav_goal_comm.core.policies import PredictiveController
 from uav_goal_comm.experiments.sweep import add_sweep_arguments
 from uav_goal_comm.experiments.sweep import run_tasks
+from uav_goal_comm.experiments.sweep import sweep_session
 from uav_goal_comm.experiments.sweep import Task
 
 #: Seed of every selection (classical gains, DeepP+ snapshots); the test seed is the
@@ -139,9 +140,10 @@ def run(args: argparse.Namespace) -> int:
     for name in ('validation_episodes', 'episodes'):
         if getattr(args, name) < 1:
             raise ValueError(f'--{name.replace("_", "-")} must be >= 1')
-    table = best_classical_table(scenario, args.k_max, args.d_th, args.validation_seed,
-                                 args.validation_episodes, args.episodes, args.workers,
-                                 args.ray_address, not args.no_progress)
+    with sweep_session(args.workers, args.ray_address):  # one engine for both rounds
+        table = best_classical_table(scenario, args.k_max, args.d_th, args.validation_seed,
+                                     args.validation_episodes, args.episodes, args.workers,
+                                     args.ray_address, not args.no_progress)
     print(f'best classical per fixed K_max at d_th = {table["d_th"]:g} m: gains chosen on '
           f'validation seed {table["validation_seed"]} ({table["episodes"]} episodes), tested '
           f'on seed {table["test_seed"]} ({table["test_episodes"]} episodes)')

@@ -30,6 +30,7 @@ from uav_goal_comm.experiments.plus_study import validation_front
 from uav_goal_comm.experiments.plus_study import VARIANT_CONFIGS
 from uav_goal_comm.experiments.sweep import add_sweep_arguments
 from uav_goal_comm.experiments.sweep import run_tasks
+from uav_goal_comm.experiments.sweep import sweep_session
 from uav_goal_comm.experiments.sweep import Task
 
 DEFAULT_COSTS = (0.0, 0.02, 0.05, 0.1)
@@ -131,11 +132,12 @@ def run(args: argparse.Namespace) -> int:
     if any(c < 0 for c in args.costs):
         raise ValueError(f'--costs must be >= 0, got {args.costs}')
     progress = not args.no_progress
-    classical, selection = classical_front(scenario, args.episodes, args.workers,
-                                           args.ray_address, progress)
-    learned = learned_front(scenario, args.costs, args.seeds, args.checkpoint_dir,
-                            args.episodes, validation_front(selection), args.workers,
-                            args.ray_address, progress)
+    with sweep_session(args.workers, args.ray_address):  # one engine for both fronts
+        classical, selection = classical_front(scenario, args.episodes, args.workers,
+                                               args.ray_address, progress)
+        learned = learned_front(scenario, args.costs, args.seeds, args.checkpoint_dir,
+                                args.episodes, validation_front(selection), args.workers,
+                                args.ray_address, progress)
     verdict = dominance(classical, learned)
     moon = [p['name'] for p in learned if p['success'] >= MOONSHOT['success']
             and p['transmissions_per_tti'] <= MOONSHOT['transmissions_per_tti']]

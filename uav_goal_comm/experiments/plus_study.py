@@ -36,6 +36,7 @@ from uav_goal_comm.experiments.deepp_common import command_line
 from uav_goal_comm.experiments.deepp_common import variant_scenario
 from uav_goal_comm.experiments.sweep import add_sweep_arguments
 from uav_goal_comm.experiments.sweep import run_tasks
+from uav_goal_comm.experiments.sweep import sweep_session
 from uav_goal_comm.experiments.sweep import Task
 
 #: DeepP+ configuration of each variant (over ``DeepPPlusConfig`` defaults); see docs/deepp.md
@@ -325,8 +326,9 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError('--episodes must be >= 2')
     extra = plus_overrides(args.plus_overrides)
     configs = {v: c | extra for v, c in VARIANT_CONFIGS.items()}
-    table = run_study(scenario, args.variants, args.seeds, args.out_dir, args.episodes,
-                      args.workers, args.ray_address, not args.no_progress, configs)
+    with sweep_session(args.workers, args.ray_address):  # one engine for every round
+        table = run_study(scenario, args.variants, args.seeds, args.out_dir, args.episodes,
+                          args.workers, args.ray_address, not args.no_progress, configs)
     print_table(table)
     args.out_dir.mkdir(parents=True, exist_ok=True)
     path = args.out_dir / 'table.json'
