@@ -108,6 +108,10 @@ class SimNode(Node):
         self.start_timeout_s = self.param('start_timeout_s', 60.0, 'wall time to wait for the '
                                           'other nodes to match before giving up, s',
                                           low=0.1, high=3600.0)
+        self.recorder_subscribers = self.param(
+            'recorder_subscribers', 0, 'extra subscribers (the recorder of run_all.sh '
+            '--record) every publisher of this node waits for before the run starts, so the '
+            'bag misses nothing', low=0, high=16, read_only=True)
         self.liveness_timeout_s = self.param(
             'liveness_timeout_s', 3.0, 'during a run, a node silent for this long (wall time) '
             'counts as dead: the clock aborts naming it, participants stop if the clock is '
@@ -158,8 +162,10 @@ class SimNode(Node):
         """Endpoints of this node that have not yet matched every peer of the protocol."""
         publishes, subscribes = protocol.expected_matches(self.role)
         missing = []
-        for key, count in publishes.items():
-            if key in self._publishers_by_key:
+        for key in self._publishers_by_key:
+            # + the recorder, which subscribes to every topic, when a run is recorded
+            count = publishes.get(key, 0) + self.recorder_subscribers
+            if count:
                 got = self._publishers_by_key[key].get_subscription_count()
                 if got < count:
                     missing.append(f'{protocol.TOPICS[key].name}: {got}/{count} subscribers')
