@@ -32,6 +32,7 @@ setup(
             'target = uav_goal_comm.nodes.target:main',
             'metrics = uav_goal_comm.nodes.metrics:main',
             'sim_clock = uav_goal_comm.nodes.sim_clock:main',
+            'recorder = uav_goal_comm.nodes.recorder:main',
         ],
     },
 )

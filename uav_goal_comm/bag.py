@@ -1,0 +1,209 @@
+"""A run recorded as a rosbag2 bag: ``metadata.yaml`` + one MCAP file (storage ``mcap``,
+ros2msg schemas, CDR messages), the layout ``ros2 bag record -s mcap`` writes. No rclpy here:
+the recorder node hands over the CDR bytes it received; the MCAP container is written by the
+``mcap`` library and every schema is checked with ``mcap-ros2-support``'s decoder.
+
+Schemas are the ``.msg`` files the ROS wheels ship under ``<prefix>/share/<pkg>/msg``, with
+every nested type appended in the ``MSG: pkg/Type`` form rosbag2 uses.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import re
+import sys
+
+from mcap.records import Schema
+from mcap.well_known import MessageEncoding
+from mcap.well_known import SchemaEncoding
+from mcap.writer import CompressionType
+from mcap.writer import Writer
+from mcap_ros2.decoder import DecoderFactory
+import yaml
+
+#: rosbag2's metadata.yaml version of ROS 2 Jazzy (QoS profiles as a YAML list)
+METADATA_VERSION = 9
+SEPARATOR = '=' * 80
+PRIMITIVES = frozenset((
+    'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16', 'int32',
+    'uint32', 'int64', 'uint64', 'string', 'wstring', 'time', 'duration'))
+
+
+class BagError(Exception):
+    """A bag cannot be written (an unknown type, a schema file missing, a bad path)."""
+
+
+def share_dirs() -> list[Path]:
+    """Where ``<pkg>/msg/<Type>.msg`` files are: the AMENT_PREFIX_PATH prefixes, then the
+    interpreter's prefix (the venv the ROS wheels are installed in)."""
+    prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    prefixes.append(sys.prefix)
+    seen, dirs = set(), []
+    for prefix in prefixes:
+        share = Path(prefix) / 'share'
+        if share.is_dir() and share not in seen:
+            seen.add(share)
+            dirs.append(share)
+    return dirs
+
+
+def _split_type(type_name: str) -> tuple[str, str]:
+    """'geometry_msgs/msg/Pose' or 'geometry_msgs/Pose' -> ('geometry_msgs', 'Pose')."""
+    parts = type_name.split('/')
+    if len(parts) == 3 and parts[1] == 'msg':
+        return parts[0], parts[2]
+    if len(parts) == 2:
+        return parts[0], parts[1]
+    raise BagError(f'not a message type name: {type_name!r} (want pkg/msg/Type)')
+
+
+def _msg_file(package: str, name: str, dirs: list[Path]) -> Path:
+    for share in dirs:
+        path = share / package / 'msg' / f'{name}.msg'
+        if path.is_file():
+            return path
+    raise BagError(f'no {package}/msg/{name}.msg under {[str(d) for d in dirs]}')
+
+
+def _field_types(text: str, package: str) -> list[tuple[str, str]]:
+    """The non-primitive (package, Type) of every field of one .msg text (constants and
+    comments skipped; arrays and bounds stripped; a bare Type is of the same package)."""
+    found = []
+    for line in text.splitlines():
+        line = line.split('#', 1)[0].strip()
+        if not line:
+            continue
+        words = line.split()
+        if len(words) < 2 or '=' in words[1] or (len(words) > 2 and words[2].startswith('=')):
+            continue  # a constant
+        base = re.sub(r'\[.*\]$', '', words[0])
+        base = re.sub(r'<=\d+$', '', base)
+        if base in PRIMITIVES:
+            continue
+        if base == 'Header':
+            found.append(('std_msgs', 'Header'))
+        elif '/' in base:
+            found.append(_split_type(base))
+        else:
+            found.append((package, base))
+    return found
+
+
+def message_definition(type_name: str, dirs: list[Path] | None = None) -> str:
+    """The ros2msg schema text of ``type_name``: its .msg, then each nested type once (depth
+    first, in order of appearance) after a separator line and ``MSG: pkg/Type``."""
+    dirs = share_dirs() if dirs is None else dirs
+    package, name = _split_type(type_name)
+    main = _msg_file(package, name, dirs).read_text(encoding='utf-8')
+    parts, done = [main.rstrip('\n')], {(package, name)}
+    pending = _field_types(main, package)
+    while pending:
+        dep = pending.pop(0)
+        if dep in done:
+            continue
+        done.add(dep)
+        text = _msg_file(dep[0], dep[1], dirs).read_text(encoding='utf-8')
+        parts.append(f'{SEPARATOR}\nMSG: {dep[0]}/{dep[1]}\n{text.rstrip(chr(10))}')
+        pending = _field_types(text, dep[0]) + pending
+    return '\n'.join(parts) + '\n'
+
+
+def qos_dict(reliability: str, durability: str, history: str, depth: int) -> dict:
+    """One offered QoS profile in the metadata.yaml (v9) form; durations left at 'infinite'
+    (rosbag2 writes those as the largest sec/nsec)."""
+    infinite = {'sec': 2147483647, 'nsec': 4294967295}
+    return {'history': history, 'depth': int(depth), 'reliability': reliability,
+            'durability': durability, 'deadline': dict(infinite), 'lifespan': dict(infinite),
+            'liveliness': 'automatic', 'liveliness_lease_duration': dict(infinite),
+            'avoid_ros_namespace_conventions': False}
+
+
+class BagWriter:
+    """Writes ``<directory>/<name>_0.mcap`` and, on ``close``, ``<directory>/metadata.yaml``."""
+
+    def __init__(self, directory, name: str | None = None):
+        self.directory = Path(directory)
+        if self.directory.exists() and any(self.directory.iterdir()):
+            raise BagError(f'bag directory {self.directory} exists and is not empty')
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.file_name = f'{name or self.directory.name}_0.mcap'
+        self._stream = open(self.directory / self.file_name, 'wb')
+        self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
+        self._writer.start(profile='ros2', library='uav_goal_comm recorder (mcap)')
+        self._schemas: dict[str, int] = {}
+        self._topics: dict[str, dict] = {}
+        self._dirs = share_dirs()
+        self.first_ns: int | None = None
+        self.last_ns: int | None = None
+        self.closed = False
+
+    def add_topic(self, topic: str, type_name: str, qos_profiles: list[dict],
+                  type_hash: str = '') -> None:
+        if topic in self._topics:
+            raise BagError(f'topic {topic} added twice')
+        if type_name not in self._schemas:
+            text = message_definition(type_name, self._dirs)
+            check = Schema(id=0, name=type_name, encoding=SchemaEncoding.ROS2, data=text.encode())
+            DecoderFactory().decoder_for(MessageEncoding.CDR, check)  # raises on a bad schema
+            self._schemas[type_name] = self._writer.register_schema(
+                type_name, SchemaEncoding.ROS2, text.encode())
+        self._topics[topic] = {'type': type_name, 'channel': None, 'qos': qos_profiles,
+                               'hash': type_hash, 'count': 0}
+
+    def set_qos(self, topic: str, qos_profiles: list[dict], type_hash: str = '') -> None:
+        """The publishers' offered QoS and type hash; before the topic's first message (the
+        MCAP channel, registered then, carries them as metadata.yaml does)."""
+        entry = self._topics[topic]
+        if entry['channel'] is not None:
+            raise BagError(f'QoS of {topic} set after its first message')
+        entry['qos'] = qos_profiles
+        if type_hash:
+            entry['hash'] = type_hash
+
+    def write(self, topic: str, cdr: bytes, log_time_ns: int) -> None:
+        entry = self._topics[topic]
+        if entry['channel'] is None:
+            entry['channel'] = self._writer.register_channel(
+                topic, MessageEncoding.CDR, self._schemas[entry['type']],
+                {'offered_qos_profiles': yaml.safe_dump(entry['qos'], sort_keys=False),
+                 'topic_type_hash': entry['hash']})
+        self._writer.add_message(entry['channel'], log_time=log_time_ns, data=bytes(cdr),
+                                 publish_time=log_time_ns, sequence=entry['count'])
+        entry['count'] += 1
+        self.first_ns = log_time_ns if self.first_ns is None else min(self.first_ns, log_time_ns)
+        self.last_ns = log_time_ns if self.last_ns is None else max(self.last_ns, log_time_ns)
+
+    def counts(self) -> dict[str, int]:
+        return {topic: entry['count'] for topic, entry in self._topics.items()}
+
+    def close(self) -> Path:
+        """Finish the MCAP file and write metadata.yaml; returns its path."""
+        if self.closed:
+            return self.directory / 'metadata.yaml'
+        self._writer.finish()
+        self._stream.close()
+        self.closed = True
+        start = self.first_ns or 0
+        duration = (self.last_ns - self.first_ns) if self.first_ns is not None else 0
+        total = sum(self.counts().values())
+        topics = [{'topic_metadata': {'name': topic, 'type': entry['type'],
+                                      'serialization_format': 'cdr',
+                                      'offered_qos_profiles': entry['qos'],
+                                      'type_description_hash': entry['hash']},
+                   'message_count': entry['count']}
+                  for topic, entry in self._topics.items()]
+        info = {'version': METADATA_VERSION, 'storage_identifier': 'mcap',
+                'duration': {'nanoseconds': duration},
+                'starting_time': {'nanoseconds_since_epoch': start},
+                'message_count': total, 'topics_with_message_count': topics,
+                'compression_format': '', 'compression_mode': '',
+                'relative_file_paths': [self.file_name],
+                'files': [{'path': self.file_name,
+                           'starting_time': {'nanoseconds_since_epoch': start},
+                           'duration': {'nanoseconds': duration}, 'message_count': total}],
+                'custom_data': {'recorder': 'uav_goal_comm'}, 'ros_distro': 'jazzy'}
+        path = self.directory / 'metadata.yaml'
+        path.write_text(yaml.safe_dump({'rosbag2_bagfile_information': info}, sort_keys=False),
+                        encoding='utf-8')
+        return path

@@ -1,0 +1,120 @@
+"""recorder: writes every topic of the run into a rosbag2 bag (metadata.yaml + MCAP), as
+``ros2 bag record -s mcap`` would (rosbag2 itself is not on PyPI).
+
+It is an observer, off the lock-step path: no participant waits for it, it publishes
+nothing, and it takes the serialized CDR bytes (``raw=True``) without deserializing them.
+The topics are those of ``protocol.TOPICS`` (plus any ``extra_topics``), under the node's
+namespace. run_all.sh starts it before the simulation and stops it (SIGINT) after the
+simulation ended; on that it closes the bag and writes ``metadata.yaml``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import time
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
+
+from uav_goal_comm.bag import BagError
+from uav_goal_comm.bag import BagWriter
+from uav_goal_comm.bag import qos_dict
+
+from . import protocol
+from .common import EXIT_STARTUP
+
+#: what the recorder asks for: it matches every RELIABLE publisher and loses nothing
+RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def message_class(type_name: str):
+    """'geometry_msgs/msg/PoseStamped' -> the rclpy message class."""
+    package, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)
+
+
+def _policy_name(policy) -> str:
+    return policy.name.lower()
+
+
+class Recorder(Node):
+    role = 'recorder'
+
+    def __init__(self, **kwargs):
+        super().__init__('recorder', **kwargs)
+        bag_dir = self.declare_parameter('bag_dir', '').value
+        extra = self.declare_parameter('extra_topics', ['']).value
+        if not bag_dir:
+            raise BagError('parameter bag_dir is empty: where should the bag go?')
+        topics = {t.name: t.type_name for t in protocol.TOPICS.values()}
+        for item in extra:
+            if item:
+                name, _, type_name = item.partition(':')
+                if not type_name:
+                    raise BagError(f'extra_topics item {item!r}: want name:pkg/msg/Type')
+                topics[name] = type_name
+        self.bag = BagWriter(bag_dir)
+        self._resolved = {}
+        self._qos_known = set()
+        for name, type_name in topics.items():
+            resolved = self.resolve_topic_name(name)
+            self._resolved[resolved] = name
+            self.bag.add_topic(resolved, type_name, [])
+            self.create_subscription(message_class(type_name), name,
+                                     lambda data, topic=resolved: self._on_message(topic, data),
+                                     RECORD_QOS, raw=True)
+        self.get_logger().info(f'recording {len(topics)} topics into {bag_dir}')
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        now_ns = time.time_ns()
+        if topic not in self._qos_known:  # the publishers' offered QoS, while they exist
+            self._qos_known.add(topic)
+            infos = self.get_publishers_info_by_topic(topic)
+            self.bag.set_qos(topic, [qos_dict(
+                _policy_name(i.qos_profile.reliability), _policy_name(i.qos_profile.durability),
+                _policy_name(i.qos_profile.history), i.qos_profile.depth) for i in infos],
+                str(infos[0].topic_type_hash) if infos else '')
+        self.bag.write(topic, data, now_ns)
+
+    def close(self) -> None:
+        path = self.bag.close()
+        counts = self.bag.counts()
+        # printed: after SIGINT the context (and /rosout) is gone
+        print(f'recorder: bag closed: {sum(counts.values())} messages on '
+              f'{sum(1 for c in counts.values() if c)} topics, {path}', flush=True)
+
+
+def main(args=None) -> int:
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:
+        print(f'recorder: cannot start: {exc}', file=sys.stderr)
+        return EXIT_STARTUP
+    node = None
+    try:
+        try:
+            node = Recorder()
+        except BagError as exc:
+            rclpy.logging.get_logger('recorder').error(f'cannot start: {exc}')
+            return EXIT_STARTUP
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())
