@@ -26,6 +26,8 @@ SUBCOMMANDS = {
                   "reproduce the paper's Fig. 2: train/evaluate DeepP vs the P-controller"),
     'sensitivity': ('uav_goal_comm.experiments.sensitivity',
                     'how the d_th = 2 m ratios move when one scenario assumption moves'),
+    'plot': ('uav_goal_comm.experiments.plot_cli',
+             'PNGs of a run (ttis.jsonl): XY paths, distance vs time with d_th, per-TTI link'),
     'bench-train': ('uav_goal_comm.experiments.bench_train',
                     'benchmark DQN training (env steps/s, updates/s) and reproduce wall time'),
 }

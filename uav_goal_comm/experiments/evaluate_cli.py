@@ -46,6 +46,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--d-th', type=float, nargs='+', default=list(DEFAULT_THRESHOLDS_M),
                         metavar='M', help='distance thresholds d_th in metres')
     parser.add_argument('--json', type=Path, help='also write the result as JSON here')
+    parser.add_argument('--plot', type=Path, metavar='DIR',
+                        help='also run the first --plot-episodes episodes one by one (the '
+                        'draws of --batch-size 1, i.e. of a ROS run) and write their '
+                        'ttis.jsonl and PNGs (as `uav-goal-comm plot`) into DIR')
+    parser.add_argument('--plot-episodes', type=int, default=3, metavar='N')
     add_scenario_arguments(parser)
 
 
@@ -74,4 +79,22 @@ def run(args: argparse.Namespace) -> int:
         payload = result.as_dict() | {'scenario': scenario.to_dict()}
         args.json.write_text(json.dumps(payload, indent=2) + '\n')
         print(f'wrote {args.json}')
+    if args.plot:
+        _plot(args, scenario)
     return 0
+
+
+def _plot(args: argparse.Namespace, scenario) -> None:
+    from uav_goal_comm.experiments.plot_cli import plot_records
+    from uav_goal_comm.nodes.reference import reference_records
+    if args.plot_episodes < 1:
+        raise ValueError(f'--plot-episodes must be >= 1, got {args.plot_episodes}')
+    episodes = min(args.plot_episodes, args.episodes)
+    records = reference_records(scenario, POLICIES[args.policy](scenario, args), episodes)
+    args.plot.mkdir(parents=True, exist_ok=True)
+    with open(args.plot / 'ttis.jsonl', 'w', encoding='utf-8') as f:
+        for record in records:
+            f.write(json.dumps(record) + '\n')
+    written = plot_records(records, args.d_th, scenario.timing.tti_s, args.plot,
+                           range(episodes), scenario.geometry.bs_position_m, args.policy)
+    print(f'wrote {args.plot / "ttis.jsonl"} and ' + ', '.join(p.name for p in written))
