@@ -20,6 +20,9 @@
 #   --grace S           when a node fails, wait up to S wall seconds for the others to stop
 #                       on their own (the clock aborts the run, metrics writes the partial
 #                       summary) before stopping them (default 20)
+#   --no-record         do not record the run (default: a rosbag2 bag, metadata.yaml + MCAP,
+#                       of every topic in <output dir>/bag, by the recorder node)
+#   --no-plot           do not draw the run's PNGs (default: uav-goal-comm plot <output dir>)
 set -euo pipefail
 
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -30,7 +33,7 @@ python=$venv/bin/python
 nodes=(sim_clock channel uav target metrics bs_agent)
 
 policy=p_controller checkpoint='' episodes='' seed='' namespace='' executor=''
-domain_id=${ROS_DOMAIN_ID:-0} timeout_s=0 output_dir='' grace_s=20
+domain_id=${ROS_DOMAIN_ID:-0} timeout_s=0 output_dir='' grace_s=20 record=1 plot=1
 params=$root/config/ros_params.yaml
 [[ -f $params ]] || params=$root/share/uav_goal_comm/config/ros_params.yaml
 overrides=()
@@ -51,6 +54,9 @@ while [[ $# -gt 0 ]]; do
     --executor) need "$@"; executor=$2; shift 2 ;;
     --timeout) need "$@"; timeout_s=$2; shift 2 ;;
     --grace) need "$@"; grace_s=$2; shift 2 ;;
+    --record) record=1; shift ;;
+    --no-record) record=0; shift ;;
+    --no-plot) plot=0; shift ;;
     policy:=*) policy=${1#*:=}; shift ;;
     checkpoint:=*) checkpoint=${1#*:=}; shift ;;
     episodes:=*) episodes=${1#*:=}; shift ;;
@@ -86,6 +92,7 @@ fi
 mkdir -p "$output_dir"
 output_dir=$(cd "$output_dir" && pwd)
 rm -f "$output_dir/summary.json" "$output_dir/pids" "$output_dir/ttis.jsonl"
+rm -rf "$output_dir/bag" "$output_dir/plots"
 
 export ROS_DOMAIN_ID=$domain_id
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
@@ -96,10 +103,9 @@ unset ROS_LOCALHOST_ONLY
 run_params=$output_dir/run_params.yaml
 q() { [[ $1 != *"'"* ]] || die "quotes are not allowed in '$1'"; printf "'%s'" "$1"; }
 {
-  if [[ ${#overrides[@]} -gt 0 || -n $executor ]]; then
-    echo '/**:'
-    echo '  ros__parameters:'
-  fi
+  echo '/**:'
+  echo '  ros__parameters:'
+  echo "    recorder_subscribers: $record"  # publishers wait for the recorder too
   if [[ ${#overrides[@]} -gt 0 ]]; then
     list=''
     for o in "${overrides[@]}"; do
@@ -154,6 +160,21 @@ trap on_signal INT TERM
 
 echo "run_all: policy $policy, domain $ROS_DOMAIN_ID${namespace:+, namespace /$namespace}," \
      "nodes from $bin_dir, output $output_dir"
+if [[ $record == 1 ]]; then  # first, so that it has subscribed before anything is sent
+  [[ -x $bin_dir/recorder ]] || die "node executable $bin_dir/recorder missing: run launch_scripts/setup.sh"
+  "$bin_dir/recorder" "${ros_args[@]}" -p "bag_dir:=$output_dir/bag" \
+    >"$output_dir/recorder.log" 2>&1 &
+  pid_of[recorder]=$!
+  echo "recorder ${pid_of[recorder]}" >>"$output_dir/pids"
+  for _ in $(seq 300); do
+    grep -q 'recording .* topics' "$output_dir/recorder.log" && break
+    kill -0 "${pid_of[recorder]}" 2>/dev/null || break
+    sleep 0.1
+  done
+  grep -q 'recording .* topics' "$output_dir/recorder.log" || {
+    echo "run_all: the recorder did not start; $output_dir/recorder.log:" >&2
+    tail -n 15 "$output_dir/recorder.log" >&2; exit 1; }
+fi
 for node in "${nodes[@]}"; do
   "$bin_dir/$node" "${ros_args[@]}" >"$output_dir/$node.log" 2>&1 &
   pid_of[$node]=$!
@@ -205,3 +226,16 @@ fi
 grep -h 'finished .* TTIs in' "$output_dir/sim_clock.log" | sed 's/^.*\]: /sim_clock: /' || true
 "$python" -m uav_goal_comm.nodes.summary "$output_dir/summary.json"
 echo "run_all: per-TTI records in $output_dir/ttis.jsonl"
+if [[ $record == 1 ]]; then  # every node has exited: stop the recorder, it closes the bag
+  kill -INT "${pid_of[recorder]}" 2>/dev/null || true
+  rc=0; wait "${pid_of[recorder]}" || rc=$?
+  [[ $rc == 0 && -f $output_dir/bag/metadata.yaml ]] || {
+    echo "run_all: the recorder failed (code $rc); $output_dir/recorder.log:" >&2
+    tail -n 15 "$output_dir/recorder.log" >&2; exit 1; }
+  echo "run_all: rosbag2 bag (MCAP) of every topic in $output_dir/bag"
+fi
+if [[ $plot == 1 ]]; then
+  "$python" -m uav_goal_comm.cli plot "$output_dir" --quiet || {
+    echo "run_all: plotting failed" >&2; exit 1; }
+  echo "run_all: plots in $output_dir/plots"
+fi
