@@ -1,0 +1,250 @@
+"""The real ROS 2 command line (ros2cli, jazzy; `setup.sh --with-ros2cli`) against this
+package on the pip route: the venv is an ament prefix, so `ros2 run uav_goal_comm <node>`
+starts every node, and a graph started by run_all.sh is seen by `ros2 node list`,
+`ros2 topic echo --once` (every topic of protocol.TOPICS), `ros2 topic info -v` (the QoS of
+the topic table in docs/ros_graph.md), `ros2 param get` and `ros2 topic hz`.
+
+One long run_all.sh graph is shared by the module (it is stopped at the end); every ros2
+call uses --no-daemon, so no ros2 daemon is left behind."""
+
+import json
+import os
+from pathlib import Path
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from uav_goal_comm.nodes import protocol
+
+ROOT = Path(__file__).resolve().parents[1]
+VENV = Path(sys.prefix)
+ROS2 = VENV / 'bin' / 'ros2'
+RUN_ALL = ROOT / 'launch_scripts' / 'run_all.sh'
+NODES = ('sim_clock', 'bs_agent', 'channel', 'uav', 'target', 'metrics')
+#: wall s a CLI call gets for discovery on a loaded machine (`--spin-time`)
+SPIN_S = '5'
+
+pytestmark = pytest.mark.skipif(
+    not ROS2.exists(), reason='the ROS 2 CLI is not installed in this venv: run '
+    'ROS2CLI_SRC=../shared/vendor/ros2cli-jazzy-src.tar.gz launch_scripts/setup.sh '
+    '--with-ros2cli (CI does)')
+
+
+def cli_env(domain_id, prefixes=(VENV,)):
+    """What `source .venv/bin/activate` gives (plus this test's domain)."""
+    return dict(os.environ, AMENT_PREFIX_PATH=os.pathsep.join(str(p) for p in prefixes),
+                PATH=f'{VENV / "bin"}{os.pathsep}{os.environ["PATH"]}',
+                ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+
+
+def ros2(env, *args, timeout=120):
+    return subprocess.run([str(ROS2), *args], env=env, capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)
+
+
+def absolute(name):
+    return '/' + name.lstrip('/')
+
+
+def documented_qos():
+    """topic -> the QoS column of the topic table in docs/ros_graph.md."""
+    rows = {}
+    for line in (ROOT / 'docs' / 'ros_graph.md').read_text().splitlines():
+        m = re.match(r'^\| `([^`]+)` \| [^|]+ \| ([^|]+) \|', line)
+        if m:
+            rows[absolute(m.group(1))] = m.group(2).strip()
+    return rows
+
+
+def wait_for(predicate, timeout_s, what):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.2)
+    raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
+
+
+def wait_for_subscribers(domain_id, topics, timeout_s):
+    """Until every topic has a subscriber in the graph (seen by a node of this process)."""
+    import rclpy
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    try:
+        node = rclpy.create_node('cli_test_probe', context=context)
+        wait_for(lambda: all(node.count_subscribers(t) >= 1 for t in topics), timeout_s,
+                 f'a subscriber on each of {topics}')
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def module_domain(offset):
+    return 1 + (os.getpid() * 37 + offset) % 200
+
+
+def stop(proc, timeout=60):
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.communicate()
+
+
+@pytest.fixture(scope='module')
+def echoed_run(tmp_path_factory):
+    """`ros2 topic echo --once` on every topic of protocol.TOPICS, started first, then a
+    short recorded run_all.sh run: every topic, sim/status and the final diagnostics
+    included, has a message during it."""
+    domain_id = module_domain(151)
+    env = cli_env(domain_id)
+    out = tmp_path_factory.mktemp('echoed_run')
+    echoes = {}
+    try:
+        for topic in protocol.TOPICS.values():
+            name = absolute(topic.name)
+            echoes[name] = subprocess.Popen(
+                [str(ROS2), 'topic', 'echo', '--once', '--no-daemon', '--timeout', '600',
+                 name, topic.type_name], env=env, stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        wait_for_subscribers(domain_id, list(echoes), 180)
+        run = subprocess.run(
+            ['bash', str(RUN_ALL), '--domain-id', str(domain_id), '--output-dir', str(out),
+             '--episodes', '2', '--set', 'timing.episode_ttis=20', '--no-record', '--no-plot',
+             '--timeout', '300'],
+            cwd=ROOT, env=env, capture_output=True, text=True, timeout=360)
+        assert run.returncode == 0, run.stdout + run.stderr
+        results = {}
+        for name, proc in echoes.items():
+            stdout, stderr = proc.communicate(timeout=120)
+            results[name] = (proc.returncode, stdout, stderr)
+        yield {'out': out, 'echo': results, 'stdout': run.stdout}
+    finally:
+        for proc in echoes.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+
+
+@pytest.fixture(scope='module')
+def graph(tmp_path_factory):
+    """A long run_all.sh graph for the live checks; stopped (SIGINT) afterwards."""
+    domain_id = module_domain(150)
+    env = cli_env(domain_id)
+    out = tmp_path_factory.mktemp('cli_graph')
+    run = subprocess.Popen(
+        ['bash', str(RUN_ALL), '--domain-id', str(domain_id), '--output-dir', str(out),
+         '--episodes', '100000', '--set', 'timing.episode_ttis=20', '--no-record',
+         '--no-plot', '--timeout', '900'], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True)
+    try:
+        ttis = out / 'ttis.jsonl'
+        wait_for(lambda: ttis.exists() and ttis.stat().st_size > 0 or run.poll() is not None,
+                 180, 'the first TTI of the run')
+        assert run.poll() is None, run.communicate()
+        yield {'env': env, 'out': out, 'run': run}
+    finally:
+        stop(run)
+
+
+def test_ros2_node_list_sees_every_node(graph):
+    want = sorted(f'/{n}' for n in NODES)
+    for spin_s in (SPIN_S, '10', '20'):  # discovery takes longer on a busy machine
+        proc = ros2(graph['env'], 'node', 'list', '--no-daemon', '--spin-time', spin_s)
+        assert proc.returncode == 0, proc.stderr
+        if sorted(proc.stdout.split()) == want:
+            break
+    assert sorted(proc.stdout.split()) == want, proc.stdout
+
+
+def test_ros2_param_get(graph):
+    proc = ros2(graph['env'], 'param', 'get', '--no-daemon', '--spin-time', SPIN_S,
+                '/bs_agent', 'policy')
+    assert proc.returncode == 0 and proc.stdout.strip() == 'String value is: p_controller', \
+        proc.stdout + proc.stderr
+    proc = ros2(graph['env'], 'param', 'get', '--no-daemon', '--spin-time', SPIN_S,
+                '/sim_clock', 'use_sim_time')
+    assert proc.stdout.strip() == 'Boolean value is: False', proc.stdout + proc.stderr
+
+
+def test_ros2_topic_info_qos_as_documented(graph):
+    documented = documented_qos()
+    want = {'lock-step': ('RELIABLE', 'VOLATILE'), 'observer': ('RELIABLE', 'VOLATILE')}
+    procs = {}
+    for topic in protocol.TOPICS.values():
+        name = absolute(topic.name)
+        assert name in documented, f'{name} is not in the topic table of docs/ros_graph.md'
+        procs[name] = subprocess.Popen(
+            [str(ROS2), 'topic', 'info', '-v', '--no-daemon', '--spin-time', SPIN_S, name],
+            env=graph['env'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for name, proc in procs.items():
+        stdout, stderr = proc.communicate(timeout=180)
+        assert proc.returncode == 0, stderr
+        qos = documented[name]
+        publishers = stdout.split('Subscription count:')[0]
+        reliability = re.findall(r'Reliability: (\w+)', publishers)
+        durability = re.findall(r'Durability: (\w+)', publishers)
+        assert reliability and durability, f'{name}: no publisher seen\n{stdout}'
+        expected = want.get(qos, ('RELIABLE', 'VOLATILE') if qos.startswith('RELIABLE')
+                            else None)
+        assert expected is not None, f'{name}: unknown QoS {qos!r} in the table'
+        assert set(reliability) == {expected[0]} and set(durability) == {expected[1]}, \
+            f'{name}: documented {qos!r}, ros2 topic info -v says {stdout}'
+        topic = next(t for t in protocol.TOPICS.values() if absolute(t.name) == name)
+        assert f'Type: {topic.type_name}' in stdout
+
+
+def test_ros2_topic_echo_once_on_every_topic(echoed_run):
+    assert set(echoed_run['echo']) == {absolute(t.name) for t in protocol.TOPICS.values()}
+    for name, (returncode, stdout, stderr) in echoed_run['echo'].items():
+        assert returncode == 0, f'{name}: {stderr}'
+        assert stdout.strip().endswith('---'), f'{name}: {stdout!r}'
+        if name == '/uav/pose':
+            assert re.search(r'frame_id: world', stdout) and 'position:' in stdout, stdout
+
+
+def test_ros2_topic_hz_channel_ack(graph):
+    proc = subprocess.run(['timeout', '-s', 'INT', '15', str(ROS2), 'topic', 'hz',
+                           '--window', '20', '/channel/ack'], env=graph['env'],
+                          capture_output=True, text=True, timeout=60)
+    rates = [float(x) for x in re.findall(r'average rate: ([0-9.]+)', proc.stdout)]
+    assert rates and all(r > 0 for r in rates), proc.stdout + proc.stderr
+
+
+def test_ros2_run_starts_every_node(tmp_path, ros_domain_id):
+    """A whole graph from `ros2 run uav_goal_comm <node>` alone (no run_all.sh)."""
+    env = cli_env(ros_domain_id)
+    prefix = ros2(env, 'pkg', 'prefix', 'uav_goal_comm')
+    assert prefix.stdout.strip() == str(VENV), prefix.stdout + prefix.stderr
+    executables = ros2(env, 'pkg', 'executables', 'uav_goal_comm').stdout.split()
+    assert set(NODES) <= set(executables[1::2]), executables
+    # a second params file: it overrides the node sections of the first (a -p would not)
+    run_params = tmp_path / 'run_params.yaml'
+    run_params.write_text("/**:\n  ros__parameters:\n    scenario_overrides: "
+                          "['timing.episode_ttis=10']\n/**/sim_clock:\n  ros__parameters:\n"
+                          f"    episodes: 1\n/**/metrics:\n  ros__parameters:\n"
+                          f"    output_dir: '{tmp_path}'\n")
+    params = ['--ros-args', '--params-file', str(ROOT / 'config' / 'ros_params.yaml'),
+              '--params-file', str(run_params)]
+    procs = {}
+    for node in NODES:
+        procs[node] = subprocess.Popen([str(ROS2), 'run', 'uav_goal_comm', node, *params],
+                                       env=env, stdout=subprocess.PIPE,
+                                       stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    try:
+        for node, proc in procs.items():
+            out, _ = proc.communicate(timeout=240)
+            assert proc.returncode == 0, f'{node}: {out}'
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+    summary = json.loads((tmp_path / 'summary.json').read_text())
+    assert summary['ttis'] == 10 and summary['rejected_messages'] == 0
