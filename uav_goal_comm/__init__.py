@@ -11,6 +11,7 @@ def _register_gymnasium_env() -> None:
     if 'UavGoalComm-v0' not in gymnasium.registry:
         gymnasium.register(id='UavGoalComm-v0',
                            entry_point='uav_goal_comm.core.gym_env:UavGoalCommEnv',
+                           vector_entry_point='uav_goal_comm.core.gym_vector_env:make_vector',
                            max_episode_steps=None)
 
 

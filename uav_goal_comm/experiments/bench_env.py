@@ -30,6 +30,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--batch-sizes', type=int, nargs='+', default=[1, 64, 1024, 4096])
     parser.add_argument('--ttis', type=int, default=300, help='TTIs per repeat and batch size')
     parser.add_argument('--repeats', type=int, default=5)
+    parser.add_argument('--gym-num-envs', type=int, nargs='+', default=[4, 1024],
+                        help="Gymnasium's vector API: num_envs for make_vec with "
+                        "vectorization_mode='vector_entry_point' (the batch env) and 'sync' "
+                        '(one env per episode; only at the smallest num_envs)')
+    parser.add_argument('--gym-steps', type=int, default=200, help='vector steps per repeat')
     parser.add_argument('--out', type=Path, default=Path('results/bench_env.json'))
     add_scenario_arguments(parser)
 
@@ -59,6 +64,28 @@ def measure(scenario, batch_size: int, ttis: int, repeats: int, with_policy: boo
             'repeats': repeats, 'ttis_per_repeat': ttis}
 
 
+def measure_gym(scenario, mode: str, num_envs: int, steps: int, repeats: int) -> dict:
+    """env steps/s (num_envs x vector steps per wall second) of gymnasium.make_vec."""
+    import gymnasium
+
+    import uav_goal_comm  # noqa: F401  (registers the env)
+    env = gymnasium.make_vec('UavGoalComm-v0', num_envs=num_envs, vectorization_mode=mode,
+                             scenario=scenario)
+    rng = np.random.default_rng(0)
+    actions = rng.integers(0, env.single_action_space.n, (steps, num_envs))
+    rates = []
+    for r in range(repeats):
+        env.reset(seed=r)
+        start = time.perf_counter()
+        for n in range(steps):
+            env.step(actions[n])
+        rates.append(num_envs * steps / (time.perf_counter() - start))
+    env.close()
+    return {'vectorization_mode': mode, 'num_envs': num_envs,
+            'median_env_steps_per_s': statistics.median(rates), 'repeats': repeats,
+            'steps_per_repeat': steps}
+
+
 def run(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     rows = []
@@ -71,12 +98,25 @@ def run(args: argparse.Namespace) -> int:
             rows.append(row)
             label = 'p_controller' if with_policy else 'random index'
             print(f'{batch_size:6d}  {label:>13}  {row["median_env_ttis_per_s"]:12,.0f}')
+    gym_rows = []
+    if args.gym_num_envs:
+        print(f"Gymnasium make_vec('UavGoalComm-v0'), random actions, median of "
+              f'{args.repeats} x {args.gym_steps} vector steps')
+        print(f'{"num_envs":>8}  {"vectorization_mode":>18}  {"env-steps/s":>12}')
+        smallest = min(args.gym_num_envs)
+        for num_envs in args.gym_num_envs:
+            for mode in ('vector_entry_point', 'sync'):
+                if mode == 'sync' and num_envs != smallest:
+                    continue
+                row = measure_gym(scenario, mode, num_envs, args.gym_steps, args.repeats)
+                gym_rows.append(row)
+                print(f'{num_envs:8d}  {mode:>18}  {row["median_env_steps_per_s"]:12,.0f}')
     at_4096 = [r for r in rows if r['batch_size'] == 4096 and not r['with_policy']]
     summary = {
         'benchmark': 'batch_env_throughput', 'unit': 'env-TTIs/s',
         'target_env_ttis_per_s_at_4096': TARGET_TTIS_PER_S,
         'met_target': bool(at_4096 and at_4096[0]['median_env_ttis_per_s'] >= TARGET_TTIS_PER_S),
-        'rows': rows,
+        'rows': rows, 'gymnasium_rows': gym_rows,
         'machine': {'cpus': os.cpu_count(), 'python': sys.version.split()[0],
                     'numpy': np.__version__, 'platform': platform.platform()},
     }
