@@ -24,6 +24,7 @@
   <!-- torch, gymnasium, tqdm and matplotlib come from PyPI: see requirements.txt -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

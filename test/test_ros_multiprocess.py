@@ -128,7 +128,8 @@ def test_bad_parameters_stop_a_node_at_start_up(args, message, ros_domain_id):
     proc = subprocess.run([str(BIN / 'sim_clock'), '--ros-args'] + args, capture_output=True,
                           text=True, timeout=60, env=env)
     assert proc.returncode == 2
-    assert 'sim_clock: cannot start' in proc.stderr and message in proc.stderr
+    # through the node's logger (also to /rosout): [ERROR] [<time>] [sim_clock]: cannot start
+    assert '[sim_clock]: cannot start' in proc.stderr and message in proc.stderr
 
 
 def test_missing_node_is_reported_by_name(tmp_path, ros_domain_id):
@@ -163,3 +164,13 @@ def test_run_all_with_the_shipped_dqn_equals_core_env(tmp_path, ros_domain_id):
     scenario = load_scenario(None, OVERRIDES)
     reference = reference_records(scenario, DQNPolicy.from_checkpoint(None, scenario), 1)
     assert first_difference(read_records(tmp_path), reference) is None
+
+
+def test_a_users_use_sim_time_is_not_overridden(ros_domain_id):
+    """Participants default to use_sim_time = true, but a -p from the user stands."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id))
+    proc = subprocess.run([str(BIN / 'uav'), '--ros-args', '-p', 'use_sim_time:=false',
+                           '-p', 'start_timeout_s:=0.5'], capture_output=True, text=True,
+                          timeout=60, env=env)
+    assert 'use_sim_time is false as set' in proc.stderr, proc.stderr
+    assert proc.returncode == 1 and 'gave up after start_timeout_s' in proc.stderr

@@ -187,18 +187,25 @@ class Scenario:
 def default_scenario_path() -> Path:
     """The packaged default scenario file.
 
-    Looked up where an install puts it (``<prefix>/share/uav_goal_comm/config`` for pip,
-    colcon and every prefix on ``AMENT_PREFIX_PATH``) and then in the source tree (editable
-    installs and checkouts).
+    Looked up as an installed ROS package is: through the ament index
+    (``ament_index_python``, the prefixes on ``AMENT_PREFIX_PATH``), then in
+    ``<sys.prefix>/share/uav_goal_comm/config`` (a pip install), then in the source tree (a
+    checkout without either).
     """
     candidates = []
-    source_tree = Path(__file__).resolve().parents[2] / 'config' / DEFAULT_SCENARIO_FILE
-    candidates.append(source_tree)
-    prefixes = [sys.prefix] + [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(
-        os.pathsep) if p]
-    for prefix in prefixes:
-        candidates.append(Path(prefix) / 'share' / PACKAGE_NAME / 'config' /
-                          DEFAULT_SCENARIO_FILE)
+    try:  # ROS's package lookup; not needed (and not installed) for the core alone
+        from ament_index_python.packages import get_package_share_directory
+        from ament_index_python.packages import PackageNotFoundError
+        try:
+            share = get_package_share_directory(PACKAGE_NAME)
+            candidates.append(Path(share) / 'config' / DEFAULT_SCENARIO_FILE)
+        except (PackageNotFoundError, OSError, ValueError):  # not indexed / no prefix path
+            pass
+    except ImportError:
+        pass
+    candidates.append(Path(sys.prefix) / 'share' / PACKAGE_NAME / 'config' /
+                      DEFAULT_SCENARIO_FILE)
+    candidates.append(Path(__file__).resolve().parents[2] / 'config' / DEFAULT_SCENARIO_FILE)
     for candidate in candidates:
         if candidate.is_file():
             return candidate

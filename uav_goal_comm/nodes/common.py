@@ -4,7 +4,6 @@ ready/done handshake of a participant, and ``main``.
 
 from __future__ import annotations
 
-import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -225,11 +224,14 @@ class Participant(SimNode):
     sim/status or when the clock falls silent."""
 
     def __init__(self, node_name: str | None = None, **kwargs):
-        overrides = list(kwargs.pop('parameter_overrides', None) or [])
-        if not any(p.name == 'use_sim_time' for p in overrides):
-            # every node but the clock runs on the simulated clock
-            overrides.append(Parameter('use_sim_time', value=True))
-        super().__init__(node_name, parameter_overrides=overrides, **kwargs)
+        super().__init__(node_name, **kwargs)
+        # every node but the clock runs on the simulated clock, unless the user says otherwise
+        # (-p, a params file or parameter_overrides): then their value stands (the nodes use
+        # the TTI stamps of the messages, not their clock, so the run is the same)
+        if 'use_sim_time' not in self._parameter_overrides:
+            self.set_parameters([Parameter('use_sim_time', value=True)])
+        elif not self.get_parameter('use_sim_time').value:
+            self.get_logger().info('use_sim_time is false as set: this node logs in wall time')
         self.started = False
         self.total_ttis: int | None = None  # from the clock's 'running' status
         self.ready_pub = self.publisher('ready', Header, messages.OBSERVER_QOS)
@@ -348,19 +350,32 @@ class Participant(SimNode):
         """Hook: the clock announced the start of the run."""
 
 
+def log_startup_error(role: str, exc: Exception) -> None:
+    """Log why a node cannot start through a node's logger, so it also reaches /rosout (the
+    node that failed is gone: a stand-in of the same name and namespace reports it)."""
+    try:
+        reporter = rclpy.create_node(role)
+    except Exception:  # e.g. a name rcl refuses: the console logger still says it
+        rclpy.logging.get_logger(role).error(f'cannot start: {exc}')
+        return
+    reporter.get_logger().error(f'cannot start: {exc}')
+    reporter.destroy_node()
+
+
 def run_node(node_class, args=None) -> int:
     """``main`` of every node: start, spin until the run ends, return the exit code."""
     try:
         rclpy.init(args=args)
     except Exception as exc:  # rcl reports a bad --params-file / --ros-args here
-        print(f'{node_class.role}: cannot start: {exc}', file=sys.stderr)
+        # no context, so no node and no /rosout: the console logger only
+        rclpy.logging.get_logger(node_class.role).error(f'cannot start: {exc}')
         return EXIT_STARTUP
     node = None
     try:
         try:
             node = node_class()
         except StartupError as exc:
-            print(f'{node_class.role}: cannot start: {exc}', file=sys.stderr)
+            log_startup_error(node_class.role, exc)
             return EXIT_STARTUP
         executor = make_executor(node.executor_name)
         executor.add_node(node)
