@@ -171,6 +171,9 @@ def test_ros2_param_get(graph):
     proc = ros2(graph['env'], 'param', 'get', '--no-daemon', '--spin-time', SPIN_S,
                 '/sim_clock', 'use_sim_time')
     assert proc.stdout.strip() == 'Boolean value is: False', proc.stdout + proc.stderr
+    proc = ros2(graph['env'], 'param', 'get', '--no-daemon', '--spin-time', SPIN_S,
+                '/uav', 'use_sim_time')
+    assert proc.stdout.strip() == 'Boolean value is: True', proc.stdout + proc.stderr
 
 
 def test_ros2_topic_info_qos_as_documented(graph):
