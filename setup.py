@@ -33,6 +33,7 @@ setup(
             'metrics = uav_goal_comm.nodes.metrics:main',
             'sim_clock = uav_goal_comm.nodes.sim_clock:main',
             'recorder = uav_goal_comm.nodes.recorder:main',
+            'viz = uav_goal_comm.nodes.viz:main',
         ],
     },
 )
