@@ -23,6 +23,8 @@
 #   --no-record         do not record the run (default: a rosbag2 bag, metadata.yaml + MCAP,
 #                       of every topic in <output dir>/bag, by the recorder node)
 #   --no-plot           do not draw the run's PNGs (default: uav-goal-comm plot <output dir>)
+#   --viz               also start the viz node: visualization_msgs/MarkerArray on viz/markers
+#                       (BS, UAV, target, d_th circle) for RViz / Foxglove, recorded too
 set -euo pipefail
 
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -33,7 +35,7 @@ python=$venv/bin/python
 nodes=(sim_clock channel uav target metrics bs_agent)
 
 policy=p_controller checkpoint='' episodes='' seed='' namespace='' executor=''
-domain_id=${ROS_DOMAIN_ID:-0} timeout_s=0 output_dir='' grace_s=20 record=1 plot=1
+domain_id=${ROS_DOMAIN_ID:-0} timeout_s=0 output_dir='' grace_s=20 record=1 plot=1 viz=0
 params=$root/config/ros_params.yaml
 [[ -f $params ]] || params=$root/share/uav_goal_comm/config/ros_params.yaml
 overrides=()
@@ -57,6 +59,7 @@ while [[ $# -gt 0 ]]; do
     --record) record=1; shift ;;
     --no-record) record=0; shift ;;
     --no-plot) plot=0; shift ;;
+    --viz) viz=1; shift ;;
     policy:=*) policy=${1#*:=}; shift ;;
     checkpoint:=*) checkpoint=${1#*:=}; shift ;;
     episodes:=*) episodes=${1#*:=}; shift ;;
@@ -162,7 +165,9 @@ echo "run_all: policy $policy, domain $ROS_DOMAIN_ID${namespace:+, namespace /$n
      "nodes from $bin_dir, output $output_dir"
 if [[ $record == 1 ]]; then  # first, so that it has subscribed before anything is sent
   [[ -x $bin_dir/recorder ]] || die "node executable $bin_dir/recorder missing: run launch_scripts/setup.sh"
-  "$bin_dir/recorder" "${ros_args[@]}" -p "bag_dir:=$output_dir/bag" \
+  rec_extra=()
+  [[ $viz == 1 ]] && rec_extra=(-p "extra_topics:=['viz/markers:visualization_msgs/msg/MarkerArray']")
+  "$bin_dir/recorder" "${ros_args[@]}" -p "bag_dir:=$output_dir/bag" "${rec_extra[@]}" \
     >"$output_dir/recorder.log" 2>&1 &
   pid_of[recorder]=$!
   echo "recorder ${pid_of[recorder]}" >>"$output_dir/pids"
@@ -174,6 +179,11 @@ if [[ $record == 1 ]]; then  # first, so that it has subscribed before anything 
   grep -q 'recording .* topics' "$output_dir/recorder.log" || {
     echo "run_all: the recorder did not start; $output_dir/recorder.log:" >&2
     tail -n 15 "$output_dir/recorder.log" >&2; exit 1; }
+fi
+if [[ $viz == 1 ]]; then  # an observer: nobody waits for it; stopped with the recorder
+  "$bin_dir/viz" "${ros_args[@]}" >"$output_dir/viz.log" 2>&1 &
+  pid_of[viz]=$!
+  echo "viz ${pid_of[viz]}" >>"$output_dir/pids"
 fi
 for node in "${nodes[@]}"; do
   "$bin_dir/$node" "${ros_args[@]}" >"$output_dir/$node.log" 2>&1 &
@@ -226,6 +236,10 @@ fi
 grep -h 'finished .* TTIs in' "$output_dir/sim_clock.log" | sed 's/^.*\]: /sim_clock: /' || true
 "$python" -m uav_goal_comm.nodes.summary "$output_dir/summary.json"
 echo "run_all: per-TTI records in $output_dir/ttis.jsonl"
+if [[ $viz == 1 ]]; then
+  kill -INT "${pid_of[viz]}" 2>/dev/null || true
+  wait "${pid_of[viz]}" || echo "run_all: viz exited with an error; see $output_dir/viz.log" >&2
+fi
 if [[ $record == 1 ]]; then  # every node has exited: stop the recorder, it closes the bag
   kill -INT "${pid_of[recorder]}" 2>/dev/null || true
   rc=0; wait "${pid_of[recorder]}" || rc=$?

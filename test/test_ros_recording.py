@@ -51,7 +51,7 @@ def _types_of(msgtype, text):
 def recorded_run(tmp_path_factory):
     out = tmp_path_factory.mktemp('recorded')
     domain_id = 1 + (__import__('os').getpid() * 37 + 152) % 200
-    proc = run_all(out, domain_id, '--episodes', str(EPISODES), '--seed', '4')
+    proc = run_all(out, domain_id, '--episodes', str(EPISODES), '--seed', '4', '--viz')
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert f'bag (MCAP) of every topic in {out}/bag' in proc.stdout
     return out
@@ -70,7 +70,8 @@ def test_bag_counts_match_the_message_ledgers(recorded_run):
         assert reader.ros_distro == 'jazzy'
         total = sum(1 for _ in reader.messages())
     assert total == sum(counts.values())
-    assert set(counts) == {'/' + t.name.lstrip('/') for t in protocol.TOPICS.values()}
+    assert set(counts) == {'/' + t.name.lstrip('/') for t in protocol.TOPICS.values()} | {
+        '/viz/markers'}
     for key, topic in protocol.TOPICS.items():
         name = '/' + topic.name.lstrip('/')
         if key in ('ready', 'status', 'diagnostics', 'clock'):
@@ -106,6 +107,32 @@ def test_bag_poses_equal_ttis_jsonl(recorded_run):
             assert position == want, (conn.topic, episode, n, position, want)
             seen[conn.topic] += 1
     assert seen == {topic: EPISODES * 20 for topic in pose_topics}
+
+
+def test_viz_markers_show_bs_uav_target_and_the_d_th_circle(recorded_run):
+    scenario = load_scenario(None, OVERRIDES + ['seed=4'])
+    with Reader(recorded_run / 'bag') as reader:
+        store = typestore_from_bag(reader)
+        poses = {}
+        arrays = []
+        for conn, _, raw in reader.messages():
+            if conn.topic == '/uav/pose':
+                msg = store.deserialize_cdr(raw, conn.msgtype)
+                p = msg.pose.position
+                poses[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = (p.x, p.y, p.z)
+            elif conn.topic == '/viz/markers':
+                arrays.append(store.deserialize_cdr(raw, conn.msgtype))
+    assert arrays, 'no MarkerArray recorded'
+    for array in arrays:
+        bs, uav, target, circle = array.markers
+        assert [m.id for m in array.markers] == [0, 1, 2, 3]
+        assert [bs.pose.position.x, bs.pose.position.y, bs.pose.position.z] == \
+            list(scenario.geometry.bs_position_m)
+        stamp = (uav.header.stamp.sec, uav.header.stamp.nanosec)
+        assert (uav.pose.position.x, uav.pose.position.y, uav.pose.position.z) == poses[stamp]
+        radii = {round((p.x ** 2 + p.y ** 2) ** 0.5, 9) for p in circle.points}
+        assert radii == {scenario.task.distance_threshold_m}
+        assert circle.pose.position == target.pose.position
 
 
 def test_run_all_draws_the_plots(recorded_run):
