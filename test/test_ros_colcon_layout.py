@@ -26,20 +26,31 @@ def _copy_package(dest):
         shutil.copytree(ROOT / name, dest / name, ignore=ignore)
 
 
-@pytest.mark.skipif(not COLCON.exists(), reason='colcon-common-extensions not installed')
-def test_colcon_install_layout_and_ros2_run_lookup(tmp_path, ros_domain_id):
-    src = tmp_path / 'ws' / 'src' / 'uav_goal_comm'
+def _site_packages(prefix):
+    return (prefix / 'lib' / f'python{sys.version_info.major}.{sys.version_info.minor}' /
+            'site-packages')
+
+
+@pytest.fixture(scope='module')
+def colcon_prefix(tmp_path_factory):
+    """The package built once by colcon into a temporary workspace: its install prefix."""
+    if not COLCON.exists():
+        pytest.skip('colcon-common-extensions not installed')
+    ws = tmp_path_factory.mktemp('ws')
+    src = ws / 'src' / 'uav_goal_comm'
     src.mkdir(parents=True)
     _copy_package(src)
-    ws = tmp_path / 'ws'
     build = subprocess.run([str(COLCON), '--log-base', 'log', 'build', '--base-paths', 'src',
                             '--build-base', 'build', '--install-base', 'install'],
                            cwd=ws, capture_output=True, text=True, timeout=300)
     assert build.returncode == 0, build.stdout + build.stderr
-    prefix = ws / 'install' / 'uav_goal_comm'
+    return ws / 'install' / 'uav_goal_comm'
+
+
+def test_colcon_install_layout_and_ros2_run_lookup(colcon_prefix, tmp_path, ros_domain_id):
+    prefix = colcon_prefix
     env = dict(os.environ, AMENT_PREFIX_PATH=str(prefix),
-               PYTHONPATH=str(prefix / 'lib' / f'python{sys.version_info.major}.'
-                              f'{sys.version_info.minor}' / 'site-packages'),
+               PYTHONPATH=str(_site_packages(prefix)),
                ROS_DOMAIN_ID=str(ros_domain_id))
     # what `ros2 run uav_goal_comm <node>` does: package prefix from the ament index
     os.environ['AMENT_PREFIX_PATH'], saved = str(prefix), os.environ.get('AMENT_PREFIX_PATH')
@@ -74,3 +85,62 @@ def test_colcon_install_layout_and_ros2_run_lookup(tmp_path, ros_domain_id):
     assert f'{prefix}/lib/uav_goal_comm' in run.stdout  # run_all.sh ran the installed nodes
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['ttis'] == 10 and 'P(success)' in run.stdout
+
+
+ROS2 = Path(sys.executable).parent / 'ros2'
+
+
+@pytest.mark.skipif(not ROS2.exists(), reason='the ROS 2 CLI is not installed in this venv: '
+                    'run ROS2CLI_SRC=../shared/vendor/ros2cli-jazzy-src.tar.gz '
+                    'launch_scripts/setup.sh --with-ros2cli (CI does)')
+def test_real_ros2_cli_on_the_colcon_install(colcon_prefix, tmp_path, ros_domain_id):
+    """As after `source install/setup.bash` over the venv: ros2 finds the installed package
+    first, `ros2 run` starts every node from <prefix>/lib/uav_goal_comm, `ros2 node list`
+    sees them, and the installed package reads its config through the ament index."""
+    prefix = colcon_prefix
+    venv = Path(sys.prefix)
+    env = dict(os.environ, AMENT_PREFIX_PATH=f'{prefix}{os.pathsep}{venv}',
+               PYTHONPATH=str(_site_packages(prefix)), ROS_DOMAIN_ID=str(ros_domain_id),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+
+    def ros2(*args, timeout=120):
+        return subprocess.run([str(ROS2), *args], env=env, capture_output=True, text=True,
+                              timeout=timeout, cwd=tmp_path)
+
+    assert ros2('pkg', 'prefix', 'uav_goal_comm').stdout.strip() == str(prefix)
+    probe = subprocess.run([sys.executable, '-c', 'from uav_goal_comm.core.config import '
+                            'default_scenario_path; print(default_scenario_path())'],
+                           env=env, capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert probe.stdout.strip() == str(prefix / 'share' / 'uav_goal_comm' / 'config' /
+                                       'scenario.yaml'), probe.stdout + probe.stderr
+    share = prefix / 'share' / 'uav_goal_comm'
+    run_params = tmp_path / 'run_params.yaml'
+    run_params.write_text("/**:\n  ros__parameters:\n    scenario_overrides: "
+                          "['timing.episode_ttis=10']\n/**/sim_clock:\n  ros__parameters:\n"
+                          f"    episodes: 1\n/**/metrics:\n  ros__parameters:\n"
+                          f"    output_dir: '{tmp_path}'\n")
+    params = ['--ros-args', '--params-file', str(share / 'config' / 'ros_params.yaml'),
+              '--params-file', str(run_params)]
+    procs = {}
+    try:
+        for node in NODES:  # the clock last: the others wait for it, seen by node list
+            if node == 'sim_clock':
+                want = sorted(f'/{n}' for n in NODES if n != 'sim_clock')
+                for spin_s in ('5', '10', '20'):
+                    listed = ros2('node', 'list', '--no-daemon', '--spin-time', spin_s)
+                    if sorted(listed.stdout.split()) == want:
+                        break
+                assert sorted(listed.stdout.split()) == want, listed.stdout + listed.stderr
+            procs[node] = subprocess.Popen([str(ROS2), 'run', 'uav_goal_comm', node, *params],
+                                           env=env, stdout=subprocess.PIPE,
+                                           stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+        for node, proc in procs.items():
+            out, _ = proc.communicate(timeout=240)
+            assert proc.returncode == 0, f'{node}: {out}'
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+    summary = json.loads((tmp_path / 'summary.json').read_text())
+    assert summary['ttis'] == 10 and summary['rejected_messages'] == 0
