@@ -108,10 +108,10 @@ def plot_records(records: list[dict], thresholds_m, tti_s: float, out_dir: Path,
         ax.plot(t * 1e3, d, color=colors[i % len(colors)], lw=1, label=f'episode {e}')
     for th in thresholds_m:
         ax.axhline(th, color='grey', lw=0.7, ls=':')
-        ax.text(ax.get_xlim()[1], th, f' d_th={th:g}', fontsize=7, va='center')
     ax.set_xlabel('time in the episode [ms]')
     ax.set_ylabel('UAV-target distance [m]')
-    ax.set_title('distance against time, dotted: d_th' + suffix)
+    ax.set_title('distance against time; dotted: d_th = '
+                 + ', '.join(f'{th:g}' for th in thresholds_m) + ' m' + suffix)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     written.append(_save(fig, out_dir / 'distance.png'))
