@@ -139,8 +139,28 @@ if [[ -n $namespace ]]; then
 fi
 
 declare -A pid_of=()
+# Stop the observers (viz, then the recorder, which closes the bag on the way out) with
+# SIGTERM: rclpy handles it, and unlike SIGINT it is not ignored by background jobs of a
+# non-interactive shell. Returns non-zero if one did not stop cleanly within 30 s.
+stop_observers() {
+  local rc=0 name
+  for name in viz recorder; do
+    local pid=${pid_of[$name]:-}
+    [[ -n $pid ]] && kill -0 "$pid" 2>/dev/null || continue
+    kill -TERM "$pid" 2>/dev/null || true
+    for _ in $(seq 300); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+    if kill -0 "$pid" 2>/dev/null; then
+      kill -KILL "$pid" 2>/dev/null || true; rc=1
+    fi
+    local code=0; wait "$pid" || code=$?
+    [[ $code == 0 ]] || rc=1
+    unset "pid_of[$name]"
+  done
+  return $rc
+}
 cleanup() {
   trap - EXIT INT TERM
+  stop_observers || true
   local alive=()
   for node in "${!pid_of[@]}"; do
     kill -0 "${pid_of[$node]}" 2>/dev/null && alive+=("${pid_of[$node]}")
@@ -236,18 +256,13 @@ fi
 grep -h 'finished .* TTIs in' "$output_dir/sim_clock.log" | sed 's/^.*\]: /sim_clock: /' || true
 "$python" -m uav_goal_comm.nodes.summary "$output_dir/summary.json"
 echo "run_all: per-TTI records in $output_dir/ttis.jsonl"
-if [[ $viz == 1 ]]; then
-  kill -INT "${pid_of[viz]}" 2>/dev/null || true
-  wait "${pid_of[viz]}" || echo "run_all: viz exited with an error; see $output_dir/viz.log" >&2
+# every node has exited: stop viz and the recorder, which closes the bag
+if ! stop_observers || [[ $record == 1 && ! -f $output_dir/bag/metadata.yaml ]]; then
+  echo "run_all: the recorder or viz did not stop cleanly; see $output_dir/recorder.log," \
+       "$output_dir/viz.log" >&2
+  exit 1
 fi
-if [[ $record == 1 ]]; then  # every node has exited: stop the recorder, it closes the bag
-  kill -INT "${pid_of[recorder]}" 2>/dev/null || true
-  rc=0; wait "${pid_of[recorder]}" || rc=$?
-  [[ $rc == 0 && -f $output_dir/bag/metadata.yaml ]] || {
-    echo "run_all: the recorder failed (code $rc); $output_dir/recorder.log:" >&2
-    tail -n 15 "$output_dir/recorder.log" >&2; exit 1; }
-  echo "run_all: rosbag2 bag (MCAP) of every topic in $output_dir/bag"
-fi
+[[ $record == 1 ]] && echo "run_all: rosbag2 bag (MCAP) of every topic in $output_dir/bag"
 if [[ $plot == 1 ]]; then
   "$python" -m uav_goal_comm.cli plot "$output_dir" --quiet || {
     echo "run_all: plotting failed" >&2; exit 1; }
