@@ -22,9 +22,9 @@ BIN = Path(sys.executable).parent
 OVERRIDES = ['timing.episode_ttis=20']
 
 
-def run_all(out, domain_id, *args, timeout=240):
+def run_all(out, domain_id, *args, timeout=240, plot=False):
     cmd = ['bash', str(RUN_ALL), '--domain-id', str(domain_id), '--output-dir', str(out),
-           '--timeout', str(timeout - 30)]
+           '--timeout', str(timeout - 30)] + ([] if plot else ['--no-plot'])
     for o in OVERRIDES:
         cmd += ['--set', o]
     return subprocess.run(cmd + list(args), capture_output=True, text=True, timeout=timeout,

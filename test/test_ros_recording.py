@@ -51,7 +51,8 @@ def _types_of(msgtype, text):
 def recorded_run(tmp_path_factory):
     out = tmp_path_factory.mktemp('recorded')
     domain_id = 1 + (__import__('os').getpid() * 37 + 152) % 200
-    proc = run_all(out, domain_id, '--episodes', str(EPISODES), '--seed', '4', '--viz')
+    proc = run_all(out, domain_id, '--episodes', str(EPISODES), '--seed', '4', '--viz',
+                   plot=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert f'bag (MCAP) of every topic in {out}/bag' in proc.stdout
     return out
