@@ -4,8 +4,10 @@
 It is an observer, off the lock-step path: no participant waits for it, it publishes
 nothing, and it takes the serialized CDR bytes (``raw=True``) without deserializing them.
 The topics are those of ``protocol.TOPICS`` (plus any ``extra_topics``), under the node's
-namespace. run_all.sh starts it before the simulation and stops it (SIGINT) after the
-simulation ended; on that it closes the bag and writes ``metadata.yaml``.
+namespace. run_all.sh starts it before the simulation. Once ``sim/status`` says the run
+finished or aborted, it goes on until no message has come for ``quiet_s`` wall seconds (it
+may lag behind the graph on a loaded machine: its queue is drained first), then closes the
+bag, writes ``metadata.yaml`` and exits; SIGINT / SIGTERM do the same at once.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import importlib
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.executors import SingleThreadedExecutor
@@ -21,6 +24,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 
 from uav_goal_comm.bag import BagError
 from uav_goal_comm.bag import BagWriter
@@ -28,6 +32,7 @@ from uav_goal_comm.bag import qos_dict
 
 from . import protocol
 from .common import EXIT_STARTUP
+from .common import steady_clock
 
 #: what the recorder asks for: it matches every RELIABLE publisher and loses nothing
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
@@ -50,6 +55,7 @@ class Recorder(Node):
         super().__init__('recorder', **kwargs)
         bag_dir = self.declare_parameter('bag_dir', '').value
         extra = self.declare_parameter('extra_topics', ['']).value
+        self.quiet_s = self.declare_parameter('quiet_s', 1.0).value
         if not bag_dir:
             raise BagError('parameter bag_dir is empty: where should the bag go?')
         topics = {t.name: t.type_name for t in protocol.TOPICS.values()}
@@ -62,6 +68,11 @@ class Recorder(Node):
         self.bag = BagWriter(bag_dir)
         self._resolved = {}
         self._qos_known = set()
+        self._status_topic = self.resolve_topic_name(protocol.TOPICS['status'].name)
+        self.run_over = False
+        self.done = False
+        self._last_message_s = time.monotonic()
+        self.create_timer(0.1, self._check_done, clock=steady_clock())
         for name, type_name in topics.items():
             resolved = self.resolve_topic_name(name)
             self._resolved[resolved] = name
@@ -71,8 +82,17 @@ class Recorder(Node):
                                      RECORD_QOS, raw=True)
         self.get_logger().info(f'recording {len(topics)} topics into {bag_dir}')
 
+    def _check_done(self) -> None:
+        if self.run_over and time.monotonic() - self._last_message_s >= self.quiet_s:
+            self.done = True
+
     def _on_message(self, topic: str, data: bytes) -> None:
         now_ns = time.time_ns()
+        self._last_message_s = time.monotonic()
+        if topic == self._status_topic:
+            status = deserialize_message(data, DiagnosticArray).status
+            if status and status[0].message.startswith(('finished', 'aborted')):
+                self.run_over = True
         if topic not in self._qos_known:  # the publishers' offered QoS, while they exist
             self._qos_known.add(topic)
             infos = self.get_publishers_info_by_topic(topic)
@@ -105,7 +125,8 @@ def main(args=None) -> int:
             return EXIT_STARTUP
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        while rclpy.ok() and not node.done:
+            executor.spin_once(timeout_sec=0.1)
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
