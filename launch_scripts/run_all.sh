@@ -139,14 +139,18 @@ if [[ -n $namespace ]]; then
 fi
 
 declare -A pid_of=()
-# Stop the observers (viz, then the recorder, which closes the bag on the way out) with
-# SIGTERM: rclpy handles it, and unlike SIGINT it is not ignored by background jobs of a
-# non-interactive shell. Returns non-zero if one did not stop cleanly within 30 s.
+# Stop the observers: viz at once, the recorder after up to $1 s in which it drains its queue
+# and exits by itself (it closes the bag once the run is over and its topics are quiet);
+# with SIGTERM: rclpy handles it, and unlike SIGINT it is not ignored by background jobs of
+# a non-interactive shell. Returns non-zero if one did not stop cleanly.
 stop_observers() {
-  local rc=0 name
+  local rc=0 name drain_s=${1:-0}
   for name in viz recorder; do
     local pid=${pid_of[$name]:-}
     [[ -n $pid ]] && kill -0 "$pid" 2>/dev/null || continue
+    if [[ $name == recorder ]]; then
+      for _ in $(seq $((drain_s * 10))); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+    fi
     kill -TERM "$pid" 2>/dev/null || true
     for _ in $(seq 300); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
     if kill -0 "$pid" 2>/dev/null; then
@@ -183,7 +187,7 @@ trap on_signal INT TERM
 
 echo "run_all: policy $policy, domain $ROS_DOMAIN_ID${namespace:+, namespace /$namespace}," \
      "nodes from $bin_dir, output $output_dir"
-if [[ $record == 1 ]]; then  # first, so that it has subscribed before anything is sent
+if [[ $record == 1 ]]; then  # every publisher waits for it (recorder_subscribers: 1)
   [[ -x $bin_dir/recorder ]] || die "node executable $bin_dir/recorder missing: run launch_scripts/setup.sh"
   rec_extra=()
   [[ $viz == 1 ]] && rec_extra=(-p "extra_topics:=['viz/markers:visualization_msgs/msg/MarkerArray']")
@@ -191,14 +195,6 @@ if [[ $record == 1 ]]; then  # first, so that it has subscribed before anything 
     >"$output_dir/recorder.log" 2>&1 &
   pid_of[recorder]=$!
   echo "recorder ${pid_of[recorder]}" >>"$output_dir/pids"
-  for _ in $(seq 300); do
-    grep -q 'recording .* topics' "$output_dir/recorder.log" && break
-    kill -0 "${pid_of[recorder]}" 2>/dev/null || break
-    sleep 0.1
-  done
-  grep -q 'recording .* topics' "$output_dir/recorder.log" || {
-    echo "run_all: the recorder did not start; $output_dir/recorder.log:" >&2
-    tail -n 15 "$output_dir/recorder.log" >&2; exit 1; }
 fi
 if [[ $viz == 1 ]]; then  # an observer: nobody waits for it; stopped with the recorder
   "$bin_dir/viz" "${ros_args[@]}" >"$output_dir/viz.log" 2>&1 &
@@ -239,6 +235,13 @@ while [[ ${#rc_of[@]} -lt ${#nodes[@]} ]]; do
       exit 1
     fi
   done
+  if [[ $record == 1 ]] && ! grep -q 'recording .* topics' "$output_dir/recorder.log" &&
+     ! kill -0 "${pid_of[recorder]}" 2>/dev/null; then
+    echo "run_all: the recorder failed to start; $output_dir/recorder.log:" >&2
+    tail -n 15 "$output_dir/recorder.log" >&2
+    cleanup
+    exit 1
+  fi
   if (( timeout_s > 0 && SECONDS - start > timeout_s )); then
     echo "run_all: timeout after $timeout_s s; stopping the nodes" >&2
     cleanup
@@ -257,7 +260,7 @@ grep -h 'finished .* TTIs in' "$output_dir/sim_clock.log" | sed 's/^.*\]: /sim_c
 "$python" -m uav_goal_comm.nodes.summary "$output_dir/summary.json"
 echo "run_all: per-TTI records in $output_dir/ttis.jsonl"
 # every node has exited: stop viz and the recorder, which closes the bag
-if ! stop_observers || [[ $record == 1 && ! -f $output_dir/bag/metadata.yaml ]]; then
+if ! stop_observers 120 || [[ $record == 1 && ! -f $output_dir/bag/metadata.yaml ]]; then
   echo "run_all: the recorder or viz did not stop cleanly; see $output_dir/recorder.log," \
        "$output_dir/viz.log" >&2
   exit 1
