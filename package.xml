@@ -19,9 +19,12 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- torch, gymnasium, tqdm and matplotlib come from PyPI: see requirements.txt -->
+  <!-- torch, gymnasium, tqdm, matplotlib, mcap and mcap-ros2-support come from PyPI: see
+       requirements.txt -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
