@@ -164,9 +164,9 @@ stop_observers() {
 }
 cleanup() {
   trap - EXIT INT TERM
-  stop_observers || true
   local alive=()
-  for node in "${!pid_of[@]}"; do
+  for node in "${!pid_of[@]}"; do  # the simulation first; the observers after it
+    [[ $node == recorder || $node == viz ]] && continue
     kill -0 "${pid_of[$node]}" 2>/dev/null && alive+=("${pid_of[$node]}")
   done
   if [[ ${#alive[@]} -gt 0 ]]; then
@@ -179,6 +179,7 @@ cleanup() {
     done
     kill -KILL "${alive[@]}" 2>/dev/null || true
   fi
+  stop_observers || true  # the recorder closes a (partial) bag
   wait 2>/dev/null || true
 }
 on_signal() { echo "run_all: interrupted, stopping the nodes" >&2; cleanup; exit 130; }
