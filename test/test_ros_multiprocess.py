@@ -96,7 +96,8 @@ def test_ctrl_c_stops_every_node(tmp_path, ros_domain_id):
             time.sleep(0.2)
         pids = {line.split()[0]: int(line.split()[1])
                 for line in (tmp_path / 'pids').read_text().splitlines()}
-        assert len(pids) == 6 and all(_alive(p) for p in pids.values())
+        assert set(pids) == {'sim_clock', 'channel', 'uav', 'target', 'metrics', 'bs_agent',
+                             'recorder'} and all(_alive(p) for p in pids.values())
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
     finally:
@@ -105,6 +106,7 @@ def test_ctrl_c_stops_every_node(tmp_path, ros_domain_id):
     assert proc.returncode != 0
     assert 'interrupted' in err
     assert [name for name, pid in pids.items() if _alive(pid)] == []
+    assert (tmp_path / 'bag' / 'metadata.yaml').is_file()  # the interrupted run's bag is closed
 
 
 def test_bad_checkpoint_stops_the_run_with_a_clear_message(tmp_path, ros_domain_id):
