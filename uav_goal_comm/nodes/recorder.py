@@ -13,6 +13,7 @@ bag, writes ``metadata.yaml`` and exits; SIGINT / SIGTERM do the same at once.
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
 import time
 
@@ -25,6 +26,7 @@ from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
 
 from uav_goal_comm.bag import BagError
 from uav_goal_comm.bag import BagWriter
@@ -111,8 +113,12 @@ class Recorder(Node):
 
 
 def main(args=None) -> int:
+    stop = []  # SIGINT / SIGTERM: leave the loop at once and close cleanly (rclpy's own
+    # handlers are off: with them a SIGTERM at a busy moment could leave the bag unclosed)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.append(True))
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:
         print(f'recorder: cannot start: {exc}', file=sys.stderr)
         return EXIT_STARTUP
@@ -125,7 +131,7 @@ def main(args=None) -> int:
             return EXIT_STARTUP
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok() and not node.done:
+        while rclpy.ok() and not node.done and not stop:
             executor.spin_once(timeout_sec=0.1)
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):

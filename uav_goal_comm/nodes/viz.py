@@ -11,6 +11,7 @@ starts it with ``--viz`` (off by default).
 from __future__ import annotations
 
 import math
+import signal
 import sys
 import time
 
@@ -24,6 +25,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
 
@@ -104,8 +106,12 @@ class Viz(Node):
 
 
 def main(args=None) -> int:
+    stop = []  # SIGINT / SIGTERM: leave the loop at once and close cleanly (rclpy's own
+    # handlers are off: with them a SIGTERM at a busy moment could leave the bag unclosed)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.append(True))
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:
         rclpy.logging.get_logger('viz').error(f'cannot start: {exc}')
         return EXIT_STARTUP
@@ -118,7 +124,8 @@ def main(args=None) -> int:
             return EXIT_STARTUP
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        while rclpy.ok() and not stop:
+            executor.spin_once(timeout_sec=0.1)
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
