@@ -142,9 +142,10 @@ declare -A pid_of=()
 # Stop the observers: viz at once, the recorder after up to $1 s in which it drains its queue
 # and exits by itself (it closes the bag once the run is over and its topics are quiet);
 # with SIGTERM: rclpy handles it, and unlike SIGINT it is not ignored by background jobs of
-# a non-interactive shell. Returns non-zero if one did not stop cleanly.
+# a non-interactive shell; SIGKILL after $2 s (default 30). Returns non-zero if one did not
+# stop cleanly.
 stop_observers() {
-  local rc=0 name drain_s=${1:-0}
+  local rc=0 name drain_s=${1:-0} term_s=${2:-30}
   for name in viz recorder; do
     local pid=${pid_of[$name]:-}
     [[ -n $pid ]] && kill -0 "$pid" 2>/dev/null || continue
@@ -152,7 +153,7 @@ stop_observers() {
       for _ in $(seq $((drain_s * 10))); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
     fi
     kill -TERM "$pid" 2>/dev/null || true
-    for _ in $(seq 300); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+    for _ in $(seq $((term_s * 10))); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
     if kill -0 "$pid" 2>/dev/null; then
       kill -KILL "$pid" 2>/dev/null || true; rc=1
     fi
@@ -179,7 +180,7 @@ cleanup() {
     done
     kill -KILL "${alive[@]}" 2>/dev/null || true
   fi
-  stop_observers || true  # the recorder closes a (partial) bag
+  stop_observers 0 10 || true  # the recorder closes a (partial) bag
   wait 2>/dev/null || true
 }
 on_signal() { echo "run_all: interrupted, stopping the nodes" >&2; cleanup; exit 130; }
