@@ -24,6 +24,11 @@
 #                       others run elsewhere, e.g. another host on the same domain id:
 #                       --nodes sim_clock,bs_agent,metrics here, --nodes channel,uav,target
 #                       there (see docs/ros_graph.md, "Two hosts")
+#   --no-record         do not record the run (default: a rosbag2 bag, metadata.yaml + MCAP,
+#                       of every topic in <output dir>/bag, by the recorder node)
+#   --no-plot           do not draw the run's PNGs (default: uav-goal-comm plot <output dir>)
+#   --viz               also start the viz node: visualization_msgs/MarkerArray on viz/markers
+#                       (BS, UAV, target, d_th circle) for RViz / Foxglove, recorded too
 set -euo pipefail
 
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -34,7 +39,7 @@ python=$venv/bin/python
 nodes=(sim_clock channel uav target metrics bs_agent)
 
 policy=p_controller checkpoint='' episodes='' seed='' namespace='' executor='' subset=''
-domain_id=${ROS_DOMAIN_ID:-0} timeout_s=0 output_dir='' grace_s=20
+domain_id=${ROS_DOMAIN_ID:-0} timeout_s=0 output_dir='' grace_s=20 record=1 plot=1 viz=0
 params=$root/config/ros_params.yaml
 [[ -f $params ]] || params=$root/share/uav_goal_comm/config/ros_params.yaml
 overrides=()
@@ -56,6 +61,10 @@ while [[ $# -gt 0 ]]; do
     --timeout) need "$@"; timeout_s=$2; shift 2 ;;
     --grace) need "$@"; grace_s=$2; shift 2 ;;
     --nodes) need "$@"; subset=$2; shift 2 ;;
+    --record) record=1; shift ;;
+    --no-record) record=0; shift ;;
+    --no-plot) plot=0; shift ;;
+    --viz) viz=1; shift ;;
     policy:=*) policy=${1#*:=}; shift ;;
     checkpoint:=*) checkpoint=${1#*:=}; shift ;;
     episodes:=*) episodes=${1#*:=}; shift ;;
@@ -102,6 +111,7 @@ fi
 mkdir -p "$output_dir"
 output_dir=$(cd "$output_dir" && pwd)
 rm -f "$output_dir/summary.json" "$output_dir/pids" "$output_dir/ttis.jsonl"
+rm -rf "$output_dir/bag" "$output_dir/plots"
 
 export ROS_DOMAIN_ID=$domain_id
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
@@ -112,10 +122,9 @@ unset ROS_LOCALHOST_ONLY
 run_params=$output_dir/run_params.yaml
 q() { [[ $1 != *"'"* ]] || die "quotes are not allowed in '$1'"; printf "'%s'" "$1"; }
 {
-  if [[ ${#overrides[@]} -gt 0 || -n $executor ]]; then
-    echo '/**:'
-    echo '  ros__parameters:'
-  fi
+  echo '/**:'
+  echo '  ros__parameters:'
+  echo "    recorder_subscribers: $record"  # publishers wait for the recorder too
   if [[ ${#overrides[@]} -gt 0 ]]; then
     list=''
     for o in "${overrides[@]}"; do
@@ -146,10 +155,35 @@ if [[ -n $namespace ]]; then
 fi
 
 declare -A pid_of=()
+# Stop the observers: viz at once, the recorder after up to $1 s in which it drains its queue
+# and exits by itself (it closes the bag once the run is over and its topics are quiet);
+# with SIGTERM: rclpy handles it, and unlike SIGINT it is not ignored by background jobs of
+# a non-interactive shell; SIGKILL after $2 s (default 30). Returns non-zero if one did not
+# stop cleanly.
+stop_observers() {
+  local rc=0 name drain_s=${1:-0} term_s=${2:-30}
+  for name in viz recorder; do
+    local pid=${pid_of[$name]:-}
+    [[ -n $pid ]] && kill -0 "$pid" 2>/dev/null || continue
+    if [[ $name == recorder ]]; then
+      for _ in $(seq $((drain_s * 10))); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+    fi
+    kill -TERM "$pid" 2>/dev/null || true
+    for _ in $(seq $((term_s * 10))); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+    if kill -0 "$pid" 2>/dev/null; then
+      kill -KILL "$pid" 2>/dev/null || true; rc=1
+    fi
+    local code=0; wait "$pid" || code=$?
+    [[ $code == 0 ]] || rc=1
+    unset "pid_of[$name]"
+  done
+  return $rc
+}
 cleanup() {
   trap - EXIT INT TERM
   local alive=()
-  for node in "${!pid_of[@]}"; do
+  for node in "${!pid_of[@]}"; do  # the simulation first; the observers after it
+    [[ $node == recorder || $node == viz ]] && continue
     kill -0 "${pid_of[$node]}" 2>/dev/null && alive+=("${pid_of[$node]}")
   done
   if [[ ${#alive[@]} -gt 0 ]]; then
@@ -162,6 +196,7 @@ cleanup() {
     done
     kill -KILL "${alive[@]}" 2>/dev/null || true
   fi
+  stop_observers 0 10 || true  # the recorder closes a (partial) bag
   wait 2>/dev/null || true
 }
 on_signal() { echo "run_all: interrupted, stopping the nodes" >&2; cleanup; exit 130; }
@@ -170,6 +205,20 @@ trap on_signal INT TERM
 
 echo "run_all: policy $policy, domain $ROS_DOMAIN_ID${namespace:+, namespace /$namespace}," \
      "nodes from $bin_dir, output $output_dir"
+if [[ $record == 1 ]]; then  # every publisher waits for it (recorder_subscribers: 1)
+  [[ -x $bin_dir/recorder ]] || die "node executable $bin_dir/recorder missing: run launch_scripts/setup.sh"
+  rec_extra=()
+  [[ $viz == 1 ]] && rec_extra=(-p "extra_topics:=['viz/markers:visualization_msgs/msg/MarkerArray']")
+  "$bin_dir/recorder" "${ros_args[@]}" -p "bag_dir:=$output_dir/bag" "${rec_extra[@]}" \
+    >"$output_dir/recorder.log" 2>&1 &
+  pid_of[recorder]=$!
+  echo "recorder ${pid_of[recorder]}" >>"$output_dir/pids"
+fi
+if [[ $viz == 1 ]]; then  # an observer: nobody waits for it; stopped with the recorder
+  "$bin_dir/viz" "${ros_args[@]}" >"$output_dir/viz.log" 2>&1 &
+  pid_of[viz]=$!
+  echo "viz ${pid_of[viz]}" >>"$output_dir/pids"
+fi
 for node in "${nodes[@]}"; do
   "$bin_dir/$node" "${ros_args[@]}" >"$output_dir/$node.log" 2>&1 &
   pid_of[$node]=$!
@@ -204,6 +253,13 @@ while [[ ${#rc_of[@]} -lt ${#nodes[@]} ]]; do
       exit 1
     fi
   done
+  if [[ $record == 1 ]] && ! grep -q 'recording .* topics' "$output_dir/recorder.log" &&
+     ! kill -0 "${pid_of[recorder]}" 2>/dev/null; then
+    echo "run_all: the recorder failed to start; $output_dir/recorder.log:" >&2
+    tail -n 15 "$output_dir/recorder.log" >&2
+    cleanup
+    exit 1
+  fi
   if (( timeout_s > 0 && SECONDS - start > timeout_s )); then
     echo "run_all: timeout after $timeout_s s; stopping the nodes" >&2
     cleanup
@@ -225,3 +281,15 @@ fi
 grep -h 'finished .* TTIs in' "$output_dir/sim_clock.log" | sed 's/^.*\]: /sim_clock: /' || true
 "$python" -m uav_goal_comm.nodes.summary "$output_dir/summary.json"
 echo "run_all: per-TTI records in $output_dir/ttis.jsonl"
+# every node has exited: stop viz and the recorder, which closes the bag
+if ! stop_observers 120 || [[ $record == 1 && ! -f $output_dir/bag/metadata.yaml ]]; then
+  echo "run_all: the recorder or viz did not stop cleanly; see $output_dir/recorder.log," \
+       "$output_dir/viz.log" >&2
+  exit 1
+fi
+[[ $record == 1 ]] && echo "run_all: rosbag2 bag (MCAP) of every topic in $output_dir/bag"
+if [[ $plot == 1 ]]; then
+  "$python" -m uav_goal_comm.cli plot "$output_dir" --quiet || {
+    echo "run_all: plotting failed" >&2; exit 1; }
+  echo "run_all: plots in $output_dir/plots"
+fi

@@ -22,9 +22,9 @@ BIN = Path(sys.executable).parent
 OVERRIDES = ['timing.episode_ttis=20']
 
 
-def run_all(out, domain_id, *args, timeout=240):
+def run_all(out, domain_id, *args, timeout=240, plot=False):
     cmd = ['bash', str(RUN_ALL), '--domain-id', str(domain_id), '--output-dir', str(out),
-           '--timeout', str(timeout - 30)]
+           '--timeout', str(timeout - 30)] + ([] if plot else ['--no-plot'])
     for o in OVERRIDES:
         cmd += ['--set', o]
     return subprocess.run(cmd + list(args), capture_output=True, text=True, timeout=timeout,
@@ -96,7 +96,8 @@ def test_ctrl_c_stops_every_node(tmp_path, ros_domain_id):
             time.sleep(0.2)
         pids = {line.split()[0]: int(line.split()[1])
                 for line in (tmp_path / 'pids').read_text().splitlines()}
-        assert len(pids) == 6 and all(_alive(p) for p in pids.values())
+        assert set(pids) == {'sim_clock', 'channel', 'uav', 'target', 'metrics', 'bs_agent',
+                             'recorder'} and all(_alive(p) for p in pids.values())
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
     finally:
@@ -105,6 +106,7 @@ def test_ctrl_c_stops_every_node(tmp_path, ros_domain_id):
     assert proc.returncode != 0
     assert 'interrupted' in err
     assert [name for name, pid in pids.items() if _alive(pid)] == []
+    assert (tmp_path / 'bag' / 'metadata.yaml').is_file()  # the interrupted run's bag is closed
 
 
 def test_bad_checkpoint_stops_the_run_with_a_clear_message(tmp_path, ros_domain_id):
@@ -128,7 +130,8 @@ def test_bad_parameters_stop_a_node_at_start_up(args, message, ros_domain_id):
     proc = subprocess.run([str(BIN / 'sim_clock'), '--ros-args'] + args, capture_output=True,
                           text=True, timeout=60, env=env)
     assert proc.returncode == 2
-    assert 'sim_clock: cannot start' in proc.stderr and message in proc.stderr
+    # through the node's logger (also to /rosout): [ERROR] [<time>] [sim_clock]: cannot start
+    assert '[sim_clock]: cannot start' in proc.stderr and message in proc.stderr
 
 
 def test_missing_node_is_reported_by_name(tmp_path, ros_domain_id):
@@ -180,3 +183,13 @@ def test_run_all_with_a_shipped_deepp_plus_equals_core_env(tmp_path, ros_domain_
     assert first_difference(records, reference) is None
     if variant == 'kmax1':
         assert {r['k_max'] for r in records} == {1}
+
+
+def test_a_users_use_sim_time_is_not_overridden(ros_domain_id):
+    """Participants default to use_sim_time = true, but a -p from the user stands."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id))
+    proc = subprocess.run([str(BIN / 'uav'), '--ros-args', '-p', 'use_sim_time:=false',
+                           '-p', 'start_timeout_s:=0.5'], capture_output=True, text=True,
+                          timeout=60, env=env)
+    assert 'use_sim_time is false as set' in proc.stderr, proc.stderr
+    assert proc.returncode == 1 and 'gave up after start_timeout_s' in proc.stderr
