@@ -38,9 +38,12 @@ def test_top_level_and_every_subcommand_help_print_without_a_traceback():
 
 
 def test_reproduce_quick_runs_with_its_progress_bar(tmp_path):
-    # the quick profile sets eval_interval = 0: the log rows carry no eval/success
+    # the quick profile sets eval_interval = 0: the log rows carry no eval/success. The bar
+    # is drawn by in-process training, `--workers 1` (on Ray, the default, each finished
+    # task prints a line instead)
     proc = subprocess.run([str(CLI), 'reproduce', '--profile', 'quick', '--episodes', '6',
-                           '--d-th', '2', '--no-plot', '--out-dir', str(tmp_path)] + TINY,
+                           '--d-th', '2', '--no-plot', '--workers', '1',
+                           '--out-dir', str(tmp_path)] + TINY,
                           capture_output=True, text=True, timeout=900, env=_env())
     assert proc.returncode == 0, proc.stderr
     assert 'Traceback' not in proc.stderr
