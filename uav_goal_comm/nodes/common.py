@@ -4,6 +4,7 @@ ready/done handshake of a participant, and ``main``.
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 
@@ -19,6 +20,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Header
@@ -35,6 +37,8 @@ from . import protocol
 EXIT_STARTUP = 2
 #: exit code of a run that was aborted (a participant vanished, the run stalled, ...)
 EXIT_ABORTED = 1
+#: exit code of a node stopped by SIGINT / SIGTERM (128 + SIGINT, the shell's convention)
+EXIT_INTERRUPTED = 130
 
 #: wall-clock period of the handshake/watchdog timers; not a model number
 WATCHDOG_PERIOD_S = 0.05
@@ -100,8 +104,7 @@ class SimNode(Node):
                                    "packaged config/scenario.yaml ('' = the packaged one)",
                                    read_only=True)
         overrides = self.param('scenario_overrides', Parameter.Type.STRING_ARRAY,
-                               "scenario overrides 'section.key=value', applied last",
-                               read_only=True) or []
+                               "scenario overrides 'section.key=value', applied last")
         self.executor_name = self.param('executor', 'events', "executor of this node's "
                                         "process: 'events' (rclpy.experimental."
                                         "EventsExecutor) or 'single_threaded'",
@@ -135,8 +138,15 @@ class SimNode(Node):
     # parameters ---------------------------------------------------------------------
 
     def param(self, name: str, default, description: str, *, low=None, high=None,
-              read_only: bool = False):
-        """Declare one parameter with a descriptor (and range) and return its value."""
+              read_only: bool = True):
+        """Declare one parameter with a descriptor (and range) and return its value.
+
+        Every parameter of the nodes is read once, at construction: it is read-only, so
+        ``ros2 param set`` is refused with a reason instead of being ignored. ``default`` is a
+        value, or a ``Parameter.Type`` of an array for an empty array of that type (rclpy
+        types a bare ``[]`` as a byte array); either way the parameter has a value, so
+        ``ros2 param dump`` / get_parameters show it.
+        """
         descriptor = ParameterDescriptor(description=description, read_only=read_only)
         if low is not None and isinstance(default, float):
             descriptor.floating_point_range = [FloatingPointRange(from_value=float(low),
@@ -145,7 +155,19 @@ class SimNode(Node):
             descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high),
                                                      step=1)]
         try:
-            return self.declare_parameter(name, default, descriptor).value
+            if not isinstance(default, Parameter.Type):
+                return self.declare_parameter(name, default, descriptor).value
+            # declared by type (writable for a moment), given an empty value of that type if
+            # no override gave one, then made read-only
+            writable = ParameterDescriptor(description=description)
+            value = self.declare_parameter(name, default, writable).value
+            if value is None:
+                result = self.set_parameters([Parameter(name, default, [])])[0]
+                if not result.successful:
+                    raise ValueError(result.reason)
+            descriptor.type = default.value
+            self.set_descriptor(name, descriptor)
+            return self.get_parameter(name).value
         except Exception as exc:  # rclpy raises several types for a bad override
             raise StartupError(f'parameter {name!r}: {exc}') from None
 
@@ -212,6 +234,11 @@ class SimNode(Node):
             f'{self.rejected_total()} rejected', values, level, hardware_id=self.role))
 
     # ending ---------------------------------------------------------------------------
+
+    def interrupt(self, signal_name: str) -> None:
+        """SIGINT / SIGTERM: end this node's part as an aborted run (the metrics node writes
+        its partial summary, the clock tells the others)."""
+        self.finish(EXIT_ABORTED, f'interrupted by {signal_name}; stopping')
 
     def finish(self, exit_code: int, reason: str = '') -> None:
         if self.finished.done():
@@ -400,11 +427,22 @@ class Participant(SimNode):
 
 def run_node(node_class, args=None) -> int:
     """``main`` of every node: start, spin until the run ends, return the exit code."""
+    # SIGINT / SIGTERM are this function's, not rclpy's (which would shut the context down
+    # at once): the node ends its part of the run while it can still publish (the clock
+    # announces the abort, metrics writes its partial summary); a second signal stops it hard
+    signals = []
+
+    def on_signal(signum, frame):
+        if signals:
+            raise KeyboardInterrupt
+        signals.append(signal.Signals(signum).name)
+
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # rcl reports a bad --params-file / --ros-args here
         print(f'{node_class.role}: cannot start: {exc}', file=sys.stderr)
         return EXIT_STARTUP
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
     try:
         try:
@@ -416,12 +454,21 @@ def run_node(node_class, args=None) -> int:
         executor.add_node(node)
         # spin_once in a loop: EventsExecutor.spin_until_future_complete (rclpy 7.1.6)
         # busy-waits without running timers, and a loop also notices an external shutdown
+        interrupted = False
         while not node.finished.done() and rclpy.ok():
+            if signals and not interrupted:
+                interrupted = True
+                node.interrupt(signals[0])
+                continue
             executor.spin_once(timeout_sec=WATCHDOG_PERIOD_S)
+        if signals:
+            return EXIT_INTERRUPTED
         return node.exit_code if node.exit_code is not None else EXIT_ABORTED
     except (KeyboardInterrupt, ExternalShutdownException):
-        return 130
+        return EXIT_INTERRUPTED
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)

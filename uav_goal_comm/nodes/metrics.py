@@ -64,6 +64,8 @@ class MetricsNode(Participant):
         if self.output_dir is not None:
             try:
                 self.output_dir.mkdir(parents=True, exist_ok=True)
+                # a summary.json of an earlier run must not pass for this run's
+                (self.output_dir / 'summary.json').unlink(missing_ok=True)
                 # line-buffered: a killed node leaves every TTI it closed on disk
                 self._ttis_file = open(self.output_dir / 'ttis.jsonl', 'w', encoding='utf-8',
                                        buffering=1)

@@ -171,7 +171,12 @@ class SimClockNode(SimNode):
         self.status_pub.wait_for_all_acked(Duration(seconds=1.0))
         self.finish(EXIT_ABORTED, f'aborted: {reason}')
 
+    def interrupt(self, signal_name: str) -> None:
+        self.abort(f'sim_clock interrupted by {signal_name}')
+
     def _write_partial_summary(self, reason: str) -> None:
+        if (self.output_dir / 'summary.json').exists():
+            return  # the metrics node wrote its own before it went (e.g. on SIGINT)
         records = self.output_dir / 'ttis.jsonl'
         try:
             recorded = sum(1 for line in records.open(encoding='utf-8') if line.endswith('\n'))
