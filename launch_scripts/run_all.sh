@@ -17,6 +17,8 @@
 #                       (default: results/ros/<policy>_seed<S>_<time>)
 #   --executor NAME     events (default) | single_threaded
 #   --timeout S         give up after S wall seconds (default 0 = no limit)
+#   --tolerate NODE     let node NODE publish on the lock-step topics beside the six (a test's
+#                       fuzzer); repeatable. Any other extra publisher fails the run
 #   --grace S           when a node fails, wait up to S wall seconds for the others to stop
 #                       on their own (the clock aborts the run, metrics writes the partial
 #                       summary) before stopping them (default 20)
@@ -33,7 +35,7 @@ policy=p_controller checkpoint='' episodes='' seed='' namespace='' executor=''
 domain_id=${ROS_DOMAIN_ID:-0} timeout_s=0 output_dir='' grace_s=20
 params=$root/config/ros_params.yaml
 [[ -f $params ]] || params=$root/share/uav_goal_comm/config/ros_params.yaml
-overrides=()
+overrides=() tolerated=()
 
 die() { echo "run_all: $*" >&2; exit 2; }
 need() { [[ $# -ge 2 && -n $2 ]] || die "option $1 needs a value"; }
@@ -51,6 +53,7 @@ while [[ $# -gt 0 ]]; do
     --executor) need "$@"; executor=$2; shift 2 ;;
     --timeout) need "$@"; timeout_s=$2; shift 2 ;;
     --grace) need "$@"; grace_s=$2; shift 2 ;;
+    --tolerate) need "$@"; tolerated+=("$2"); shift 2 ;;
     policy:=*) policy=${1#*:=}; shift ;;
     checkpoint:=*) checkpoint=${1#*:=}; shift ;;
     episodes:=*) episodes=${1#*:=}; shift ;;
@@ -114,6 +117,11 @@ q() { [[ $1 != *"'"* ]] || die "quotes are not allowed in '$1'"; printf "'%s'" "
   echo "    use_sim_time: false"
   [[ -n $episodes ]] && echo "    episodes: $episodes"
   echo "    output_dir: $(q "$output_dir")"  # the partial summary, if metrics dies
+  if [[ ${#tolerated[@]} -gt 0 ]]; then
+    list=''
+    for t in "${tolerated[@]}"; do list+="${list:+, }$(q "$t")"; done
+    echo "    tolerated_publishers: [$list]"
+  fi
   echo '/**/bs_agent:'
   echo '  ros__parameters:'
   echo "    policy: $(q "$policy")"

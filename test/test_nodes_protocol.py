@@ -127,3 +127,20 @@ def test_fingerprint_changes_with_the_scenario_and_ready_round_trips():
     assert protocol.parse_ready(protocol.ready_text(info)) == info
     with pytest.raises(ValueError):
         protocol.parse_ready('intruder|x|/|abc')
+
+
+def test_intruders_are_the_endpoints_the_handshake_did_not_announce():
+    allowed = {'/uav/pose': [('/', 'uav')], '/sim/status': [('/', 'sim_clock')]}
+    assert protocol.intruders({'/uav/pose': [('/', 'uav')], '/sim/status': [('/', 'sim_clock')]},
+                              allowed) == []
+    found = protocol.intruders({'/uav/pose': [('/', 'uav'), ('/', 'uav'), ('/x', 'uav')],
+                                '/sim/status': [('/', '_ros2cli_66'), ('/', 'sim_clock')]},
+                               allowed)
+    # a second endpoint under the announced name, the same name in another namespace, a CLI
+    assert found == [('/', 'uav', '/uav/pose'), ('/x', 'uav', '/uav/pose'),
+                     ('/', '_ros2cli_66', '/sim/status')]
+    assert protocol.intruder_text(found[2]) == \
+        "node '_ros2cli_66' (namespace '/') publishes on /sim/status"
+    assert protocol.intruders({'/uav/pose': [('/', 'fuzzer')]}, allowed, ('fuzzer',)) == []
+    assert 'not discovered yet' in protocol.intruder_text(
+        ('_NODE_NAMESPACE_UNKNOWN_', protocol.UNKNOWN_NODE_NAME, '/uav/pose'))

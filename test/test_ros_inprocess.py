@@ -26,9 +26,10 @@ OVERRIDES = ['timing.episode_ttis=20']
 EPISODES = 3
 
 
-def _run(domain_id, overrides=OVERRIDES, episodes=EPISODES, bs=None, **kwargs):
+def _run(domain_id, overrides=OVERRIDES, episodes=EPISODES, bs=None, clock=None, **kwargs):
     return run_in_process({'scenario_overrides': overrides},
-                          {'sim_clock': {'episodes': episodes}, 'bs_agent': bs or {}},
+                          {'sim_clock': {'episodes': episodes} | (clock or {}),
+                           'bs_agent': bs or {}},
                           domain_id=domain_id, timeout_s=120.0, **kwargs)
 
 
@@ -134,7 +135,8 @@ def test_bad_input_is_rejected_counted_and_the_run_stays_exact(ros_domain_id):
         rogues.append(Rogue(context, nodes['uav'].tti_clock, scenario.timing.subsamples_per_tti))
         return rogues
 
-    run = _run(ros_domain_id, before_spin=add_rogue)
+    # the clock lets it through (it would abort the run naming it: test_reliability_intruders)
+    run = _run(ros_domain_id, before_spin=add_rogue, clock={'tolerated_publishers': ['rogue']})
     assert set(run.exit_codes.values()) == {0}
     assert rogues[0].sent > 0
     assert first_difference(run.records, reference_records(

@@ -269,6 +269,8 @@ class Participant(SimNode):
         super().__init__(node_name, parameter_overrides=overrides, **kwargs)
         self.started = False
         self.total_ttis: int | None = None  # from the clock's 'running' status
+        self.clock_identity: tuple[str, str] | None = None  # (namespace, name), from it too
+        self.tolerated_publishers: tuple[str, ...] = ()  # node names the clock lets through
         self.progress_k = 0  # the TTI this node works on next (all before it are consumed)
         self.ready_pub = self.publisher('ready', Header, messages.OBSERVER_QOS)
         self.done_pub = self.publisher('done', Header)
@@ -400,19 +402,28 @@ class Participant(SimNode):
                 self.reject('status', 'repeated running status')
                 return
             try:
-                total = int(messages.diagnostic_values(msg, protocol.CLOCK)['ttis'])
+                values = messages.diagnostic_values(msg, protocol.CLOCK)
+                total = int(values['ttis'])
+                clock_identity = (values['namespace'], values['node'])
+                tolerated = tuple(t for t in values.get('tolerated', '').split(',') if t)
             except (KeyError, ValueError) as exc:
                 self.reject('status', f'running status without a valid ttis value: {exc}')
                 return
             self.accept('status')
             self.started = True
             self.total_ttis = total
+            self.clock_identity = clock_identity
+            self.tolerated_publishers = tolerated
             self._clock_heard_s = time.monotonic()
             self.mark_run_start()
             self.on_start()
             if self.progress_k == total:  # (its inputs came before the status)
                 self._done()
         elif text == 'finished':
+            problem = self._forged_finished(msg)
+            if problem:
+                self.reject('status', f'finished status refused: {problem}')
+                return
             self.accept('status')
             self.finish(0, f'run finished: {status.values and status.values[0].value}')
         elif text.startswith('aborted'):
@@ -420,6 +431,29 @@ class Participant(SimNode):
             self.finish(EXIT_ABORTED, f'run {text}')
         else:
             self.reject('status', f'unknown status {text[:60]!r}')
+
+    def _forged_finished(self, msg: DiagnosticArray) -> str:
+        """Why a 'finished' status cannot be the clock's end of this run ('' if it can be):
+        it must come after this node's last TTI, be stamped with the run's last TTI, and
+        sim/status must have no publisher but the clock that announced the start (and the
+        node names it tolerates). rclpy tells a callback nothing of the sender: the graph is
+        the only proxy for its identity."""
+        if not self.started:
+            return 'the run has not started'
+        if self.progress_k != self.total_ttis:
+            return f'this node is at TTI {self.progress_k} of {self.total_ttis}'
+        last_ns = self.tti_clock.stamp_ns(self.total_ttis - 1)
+        if messages.stamp_ns(msg.header) != last_ns:
+            return (f'stamped {messages.stamp_ns(msg.header)} ns, not the last TTI '
+                    f'({last_ns} ns)')
+        topic = self.resolve_topic_name(protocol.TOPICS['status'].name)
+        publishers = [(i.node_namespace, i.node_name)
+                      for i in self.get_publishers_info_by_topic(topic)
+                      if i.node_name not in self.tolerated_publishers]
+        if publishers != [self.clock_identity]:
+            return (f'{topic} has publishers {publishers}, not only the clock that started '
+                    f'the run {self.clock_identity}')
+        return ''
 
     def on_start(self) -> None:
         """Hook: the clock announced the start of the run."""

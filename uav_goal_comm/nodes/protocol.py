@@ -99,6 +99,41 @@ TOPICS = {
 }
 
 
+#: the topics whose publishers the clock checks against the handshake (every lock-step and
+#: control topic; not the observer topics diagnostics and metrics/episode)
+GUARDED_TOPICS = tuple(k for k in TOPICS if k not in ('diagnostics', 'metrics_episode'))
+
+#: what rmw reports for an endpoint whose node name has not been discovered yet
+UNKNOWN_NODE_NAME = '_NODE_NAME_UNKNOWN_'
+
+
+def intruders(publishers: dict[str, list[tuple[str, str]]],
+              allowed: dict[str, list[tuple[str, str]]], tolerated=()) -> list[tuple]:
+    """Publishers of the graph that the handshake did not announce.
+
+    ``publishers``: topic name -> the (namespace, node name) of each publisher endpoint on it
+    (one entry per endpoint); ``allowed``: topic name -> the (namespace, node name) of each
+    endpoint the protocol expects there (one each); ``tolerated``: node names let through
+    (a test's fuzzer). Returns (namespace, node name, topic) per extra endpoint: a second
+    endpoint under an announced name (a second instance of a node) is one too."""
+    found = []
+    for topic, endpoints in publishers.items():
+        left = list(allowed.get(topic, ()))
+        for ns, name in endpoints:
+            if (ns, name) in left:
+                left.remove((ns, name))
+            elif name not in tolerated:
+                found.append((ns, name, topic))
+    return found
+
+
+def intruder_text(intruder: tuple) -> str:
+    ns, name, topic = intruder
+    if name == UNKNOWN_NODE_NAME:
+        return f'a node whose name is not discovered yet publishes on {topic}'
+    return f'node {name!r} (namespace {ns!r}) publishes on {topic}'
+
+
 def expected_matches(role: str) -> tuple[dict[str, int], dict[str, int]]:
     """(publisher topic -> subscribers to wait for, subscription topic -> publishers to wait
     for) of ``role``. /clock is excluded: rclpy's TimeSource reads it BEST_EFFORT."""

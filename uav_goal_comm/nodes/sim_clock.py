@@ -21,6 +21,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.duration import Duration
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Header
 
@@ -49,6 +50,10 @@ class SimClockNode(SimNode):
         output_dir = self.param('output_dir', '', "if the metrics node dies, write the "
                                 "partial summary.json here ('' = nowhere)", read_only=True)
         self.output_dir = Path(output_dir) if output_dir else None
+        self.tolerated = tuple(self.param(
+            'tolerated_publishers', Parameter.Type.STRING_ARRAY, 'node names allowed to '
+            "publish on the guarded topics beside the announced nodes (a test's fuzzer); any "
+            'other extra publisher refuses or aborts the run'))
         self.total_ttis = self.episodes * self.scenario.timing.episode_ttis
         self.clock_pub = self.create_publisher(Clock, protocol.TOPICS['clock'].name,
                                                messages.CLOCK_QOS)
@@ -66,6 +71,9 @@ class SimClockNode(SimNode):
         self._pulse_s = self._created_s
         self.last_heard: dict[str, float] = {}  # role -> wall time of its last heartbeat
         self._done_topic = self.resolve_topic_name(protocol.TOPICS['done'].name)
+        self._guarded = {key: self.resolve_topic_name(protocol.TOPICS[key].name)
+                         for key in protocol.GUARDED_TOPICS}
+        self._unsettled_since: float | None = None  # an endpoint's node name is not known yet
         self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog, clock=steady_clock())
 
     # start ----------------------------------------------------------------------------
@@ -120,7 +128,11 @@ class SimClockNode(SimNode):
         self.k = 0
         self._progress_s = self._pulse_s = self.started_wall_s
         self.clock_pub.publish(Clock(clock=messages.stamp(0)))
-        self.status_pub.publish(self._status('running', {'ttis': self.total_ttis}))
+        # with the clock's identity (and the tolerated node names): a participant accepts
+        # 'finished' only when sim/status has no other publisher
+        self.status_pub.publish(self._status('running', {
+            'ttis': self.total_ttis, 'node': self.get_name(), 'namespace': self.get_namespace(),
+            'tolerated': ','.join(self.tolerated)}))
 
     # the end ---------------------------------------------------------------------------
 
@@ -200,6 +212,39 @@ class SimClockNode(SimNode):
         return messages.diagnostic_array(self.tti_clock.stamp_ns(max(self.k, 0)), 'sim_clock',
                                          message, values, level)
 
+    # the graph ------------------------------------------------------------------------
+
+    def identity(self, role: str) -> tuple[str, str]:
+        """(namespace, node name) of ``role`` as announced (the clock: its own)."""
+        if role == self.role:
+            return self.get_namespace(), self.get_name()
+        info = self.ready[role]
+        return info.namespace, info.node_name
+
+    def graph_intruders(self) -> list[str]:
+        """Publishers on the guarded topics that are not the announced nodes (one endpoint
+        each); see protocol.intruders."""
+        publishers, allowed = {}, {}
+        for key, topic in self._guarded.items():
+            publishers[topic] = [(i.node_namespace, i.node_name)
+                                 for i in self.get_publishers_info_by_topic(topic)]
+            allowed[topic] = [self.identity(r) for r in protocol.TOPICS[key].publishers]
+        return protocol.intruders(publishers, allowed, self.tolerated)
+
+    def _check_intruders(self, now: float) -> list[str]:
+        """The intruders to act on, as texts naming node, namespace and topic. An endpoint
+        whose node name is not discovered yet (rmw learns names after endpoints) is given
+        liveness_timeout_s to get one; meanwhile ``_unsettled_since`` is set."""
+        found = self.graph_intruders()
+        unknown = [f for f in found if f[1] == protocol.UNKNOWN_NODE_NAME]
+        if not unknown:
+            self._unsettled_since = None
+        elif self._unsettled_since is None:
+            self._unsettled_since = now
+        if unknown and now - self._unsettled_since <= self.liveness_timeout_s:
+            found = [f for f in found if f[1] != protocol.UNKNOWN_NODE_NAME]
+        return [protocol.intruder_text(f) for f in found]
+
     # watchdog -------------------------------------------------------------------------
 
     def _on_watchdog(self) -> None:
@@ -211,7 +256,13 @@ class SimClockNode(SimNode):
             waiting = {r: i.waiting for r, i in self.ready.items() if i.waiting}
             unmatched = self.unmatched()
             if not unheard and not waiting and not unmatched:
-                self._start()
+                found = self._check_intruders(now)
+                if found:
+                    self.abort(f'refusing to start: publishers the handshake did not announce '
+                               f'(a second instance of a node, a ros2 topic pub, ...): '
+                               f'{"; ".join(found)}')
+                elif self._unsettled_since is None:
+                    self._start()
             elif now - self._created_s > self.start_timeout_s:
                 self.abort(f'not started after start_timeout_s = {self.start_timeout_s} s: '
                            f'never heard from {unheard or "none"}; participants waiting for '
@@ -238,8 +289,15 @@ class SimClockNode(SimNode):
             return
         if now - self._presence_s > PRESENCE_CHECK_PERIOD_S:
             self._presence_s = now
+            found = self._check_intruders(now)
+            if found:
+                self.abort(f'intruder(s) during TTI {self.k}: publishers the handshake did not '
+                           f'announce: {"; ".join(found)}')
+                return
             present = {(i.node_namespace, i.node_name)
                        for i in self.get_publishers_info_by_topic(self._done_topic)}
+            if any(name == protocol.UNKNOWN_NODE_NAME for _, name in present):
+                return  # a name not discovered yet: look again next time
             gone = [f'{info.role} ({info.namespace.rstrip("/")}/{info.node_name})'
                     for info in self.ready.values()
                     if (info.namespace, info.node_name) not in present]

@@ -1,0 +1,141 @@
+"""Intruders named, never silent: an extra publisher on a lock-step or control topic refuses
+the run before the start and aborts it during the run, naming node, namespace and topic; a
+forged 'finished' status is refused by every participant."""
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+import pytest
+from rclpy.node import Node
+
+from uav_goal_comm.core.config import load_scenario
+from uav_goal_comm.core.policies import PController
+from uav_goal_comm.nodes import messages
+from uav_goal_comm.nodes import protocol
+from uav_goal_comm.nodes.inprocess import run_in_process
+from uav_goal_comm.nodes.reference import first_difference
+from uav_goal_comm.nodes.reference import reference_records
+
+OVERRIDES = ['timing.episode_ttis=20']
+#: runs an intruder should stop: long enough to still be going when it is noticed (the
+#: clock looks every 0.5 s wall; a quiet machine runs ~100 TTIs per second)
+LONG_EPISODES = 10 ** 4
+#: the run a tolerated forger must not stop
+EPISODES = 20
+
+
+def _run(domain_id, clock=None, episodes=LONG_EPISODES, **kwargs):
+    return run_in_process({'scenario_overrides': OVERRIDES, 'start_timeout_s': 30.0},
+                          {'sim_clock': {'episodes': episodes} | (clock or {})},
+                          domain_id=domain_id, timeout_s=120.0, **kwargs)
+
+
+def _pose_publisher(context, name):
+    node = Node(name, context=context)
+    pub = node.create_publisher(PoseStamped, protocol.TOPICS['uav_pose'].name,
+                                messages.LOCKSTEP_QOS)
+    pub.publish(PoseStamped())  # a default pose: stamp 0, the first TTI's
+    return node
+
+
+def _clock_reason(run):
+    return run.nodes['sim_clock'].reason
+
+
+def test_an_extra_publisher_before_the_start_refuses_the_run(ros_domain_id):
+    run = _run(ros_domain_id, before_spin=lambda nodes, context: [
+        _pose_publisher(context, 'intruder')])
+    assert set(run.exit_codes.values()) == {1}, run.exit_codes
+    reason = _clock_reason(run)
+    assert 'refusing to start' in reason and "node 'intruder' (namespace '/')" in reason
+    assert 'publishes on /uav/pose' in reason
+    assert run.records == [] and run.nodes['sim_clock'].started is False
+    for role in protocol.PARTICIPANTS:
+        assert 'refusing to start' in run.nodes[role].reason, role
+
+
+@pytest.mark.parametrize('name', ['intruder', 'uav'])  # 'uav': a second instance of a node
+def test_an_extra_publisher_during_the_run_aborts_it_naming_the_intruder(ros_domain_id, name):
+    added = []
+
+    def on_spin(nodes, executor):
+        if not added and len(nodes['metrics'].records) >= 10:
+            added.append(_pose_publisher(nodes['uav'].context, name))
+            executor.add_node(added[0])
+
+    try:
+        run = _run(ros_domain_id, on_spin=on_spin)
+    finally:
+        for node in added:
+            node.destroy_node()
+    assert added, 'the run ended before the intruder came'
+    assert set(run.exit_codes.values()) == {1}, run.exit_codes
+    reason = _clock_reason(run)
+    assert 'intruder(s) during TTI' in reason, reason
+    assert f"node '{name}' (namespace '/') publishes on /uav/pose" in reason
+    assert 10 <= len(run.records) < LONG_EPISODES * 20
+    summary = run.summary
+    assert summary['complete'] is False and summary['failed'] is True
+    assert any(f"node '{name}'" in f for f in summary['failure']), summary['failure']
+
+
+class Forger(Node):
+    """Publishes a 'finished' status on sim/status, stamped with the run's last TTI and with
+    the clock's values, in the middle of the run."""
+
+    def __init__(self, context, tti_clock, total_ttis):
+        super().__init__('forger', context=context)
+        self.total_ttis = total_ttis
+        self.pub = self.create_publisher(DiagnosticArray, protocol.TOPICS['status'].name,
+                                         messages.LOCKSTEP_QOS)
+        self.tti_clock = tti_clock
+        self.sent = 0
+
+    def forge(self):
+        if self.pub.get_subscription_count() < len(protocol.PARTICIPANTS):
+            return  # not matched yet: it would reach no one
+        self.pub.publish(messages.diagnostic_array(
+            self.tti_clock.stamp_ns(self.total_ttis - 1), protocol.CLOCK, 'finished',
+            {'ttis': self.total_ttis}))
+        self.sent += 1
+
+
+def _forged_run(domain_id, clock=None, episodes=LONG_EPISODES):
+    """The forger joins after 10 TTIs and sends 3 forged 'finished'."""
+    forgers = []
+
+    def on_spin(nodes, executor):
+        if not forgers and len(nodes['metrics'].records) >= 10:
+            forgers.append(Forger(nodes['uav'].context, nodes['uav'].tti_clock,
+                                  nodes['sim_clock'].total_ttis))
+            executor.add_node(forgers[0])
+        elif forgers and forgers[0].sent < 3:
+            forgers[0].forge()
+
+    try:
+        run = _run(domain_id, clock, episodes, on_spin=on_spin)
+    finally:
+        for node in forgers:
+            node.destroy_node()
+    assert forgers, 'the run ended before the forger came'
+    return run, forgers[0]
+
+
+def test_a_forged_finished_is_refused_and_the_forger_named(ros_domain_id):
+    run, forger = _forged_run(ros_domain_id)
+    assert forger.sent > 0
+    assert set(run.exit_codes.values()) == {1}, run.exit_codes  # not a clean 'finished'
+    assert len(run.records) < LONG_EPISODES * 20
+    reason = _clock_reason(run)
+    assert "node 'forger' (namespace '/') publishes on /sim/status" in reason, reason
+
+
+def test_a_forged_finished_is_refused_by_every_participant(ros_domain_id):
+    # the clock lets the forger through: the participants' own check is what stops it
+    run, forger = _forged_run(ros_domain_id, {'tolerated_publishers': ['forger']}, EPISODES)
+    assert forger.sent >= 1
+    assert set(run.exit_codes.values()) == {0}, (run.exit_codes, _clock_reason(run))
+    scenario = load_scenario(None, OVERRIDES)
+    assert first_difference(run.records, reference_records(
+        scenario, PController(scenario), EPISODES)) is None
+    for role in protocol.PARTICIPANTS:
+        assert run.nodes[role].accounting['status']['rejected'] >= 1, role
