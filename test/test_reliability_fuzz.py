@@ -76,7 +76,8 @@ def test_fuzzed_in_process_run_equals_the_clean_run(ros_domain_id):
     per_role = {'sim_clock': {'episodes': episodes}}
     clean = run_in_process(common, per_role, domain_id=ros_domain_id, timeout_s=120.0)
     # the clock lets the fuzzer through (any other extra publisher fails the run)
-    per_role = {'sim_clock': {'episodes': episodes, 'tolerated_publishers': ['fuzzer']}}
+    per_role = {'sim_clock': {'episodes': episodes,
+                              'tolerated_publishers': ['fuzzer', 'fuzzer_types']}}
     fuzzers = []
 
     def add_fuzzer(nodes, context):
@@ -107,7 +108,7 @@ def test_fuzzer_process_against_run_all(tmp_path, ros_domain_id):
     run = subprocess.Popen(
         ['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'), '--domain-id',
          str(ros_domain_id), '--output-dir', str(out), '--episodes', str(episodes),
-         '--timeout', '200', '--tolerate', 'fuzzer'] +
+         '--timeout', '200', '--tolerate', 'fuzzer', '--tolerate', 'fuzzer_types'] +
         [a for o in OVERRIDES for a in ('--set', o)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     counts_file = tmp_path / 'fuzz.json'
