@@ -4,6 +4,7 @@ ready/done handshake of a participant, and ``main``.
 
 from __future__ import annotations
 
+import signal
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -18,6 +19,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Header
@@ -34,6 +36,8 @@ from . import protocol
 EXIT_STARTUP = 2
 #: exit code of a run that was aborted (a participant vanished, the run stalled, ...)
 EXIT_ABORTED = 1
+#: exit code of a node stopped by SIGINT / SIGTERM (128 + SIGINT, the shell's convention)
+EXIT_INTERRUPTED = 130
 
 #: wall-clock period of the handshake/watchdog timers; not a model number
 WATCHDOG_PERIOD_S = 0.05
@@ -99,8 +103,7 @@ class SimNode(Node):
                                    "packaged config/scenario.yaml ('' = the packaged one)",
                                    read_only=True)
         overrides = self.param('scenario_overrides', Parameter.Type.STRING_ARRAY,
-                               "scenario overrides 'section.key=value', applied last",
-                               read_only=True) or []
+                               "scenario overrides 'section.key=value', applied last")
         self.executor_name = self.param('executor', 'events', "executor of this node's "
                                         "process: 'events' (rclpy.experimental."
                                         "EventsExecutor) or 'single_threaded'",
@@ -138,8 +141,15 @@ class SimNode(Node):
     # parameters ---------------------------------------------------------------------
 
     def param(self, name: str, default, description: str, *, low=None, high=None,
-              read_only: bool = False):
-        """Declare one parameter with a descriptor (and range) and return its value."""
+              read_only: bool = True):
+        """Declare one parameter with a descriptor (and range) and return its value.
+
+        Every parameter of the nodes is read once, at construction: it is read-only, so
+        ``ros2 param set`` is refused with a reason instead of being ignored. ``default`` is a
+        value, or a ``Parameter.Type`` of an array for an empty array of that type (rclpy
+        types a bare ``[]`` as a byte array); either way the parameter has a value, so
+        ``ros2 param dump`` / get_parameters show it.
+        """
         descriptor = ParameterDescriptor(description=description, read_only=read_only)
         if low is not None and isinstance(default, float):
             descriptor.floating_point_range = [FloatingPointRange(from_value=float(low),
@@ -148,7 +158,19 @@ class SimNode(Node):
             descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high),
                                                      step=1)]
         try:
-            return self.declare_parameter(name, default, descriptor).value
+            if not isinstance(default, Parameter.Type):
+                return self.declare_parameter(name, default, descriptor).value
+            # declared by type (writable for a moment), given an empty value of that type if
+            # no override gave one, then made read-only
+            writable = ParameterDescriptor(description=description)
+            value = self.declare_parameter(name, default, writable).value
+            if value is None:
+                result = self.set_parameters([Parameter(name, default, [])])[0]
+                if not result.successful:
+                    raise ValueError(result.reason)
+            descriptor.type = default.value
+            self.set_descriptor(name, descriptor)
+            return self.get_parameter(name).value
         except Exception as exc:  # rclpy raises several types for a bad override
             raise StartupError(f'parameter {name!r}: {exc}') from None
 
@@ -218,6 +240,11 @@ class SimNode(Node):
 
     # ending ---------------------------------------------------------------------------
 
+    def interrupt(self, signal_name: str) -> None:
+        """SIGINT / SIGTERM: end this node's part as an aborted run (the metrics node writes
+        its partial summary, the clock tells the others)."""
+        self.finish(EXIT_ABORTED, f'interrupted by {signal_name}; stopping')
+
     def finish(self, exit_code: int, reason: str = '') -> None:
         if self.finished.done():
             return
@@ -250,6 +277,8 @@ class Participant(SimNode):
             self.get_logger().info('use_sim_time is false as set: this node logs in wall time')
         self.started = False
         self.total_ttis: int | None = None  # from the clock's 'running' status
+        self.clock_identity: tuple[str, str] | None = None  # (namespace, name), from it too
+        self.tolerated_publishers: tuple[str, ...] = ()  # node names the clock lets through
         self.progress_k = 0  # the TTI this node works on next (all before it are consumed)
         self.ready_pub = self.publisher('ready', Header, messages.OBSERVER_QOS)
         self.done_pub = self.publisher('done', Header)
@@ -381,19 +410,28 @@ class Participant(SimNode):
                 self.reject('status', 'repeated running status')
                 return
             try:
-                total = int(messages.diagnostic_values(msg, protocol.CLOCK)['ttis'])
+                values = messages.diagnostic_values(msg, protocol.CLOCK)
+                total = int(values['ttis'])
+                clock_identity = (values['namespace'], values['node'])
+                tolerated = tuple(t for t in values.get('tolerated', '').split(',') if t)
             except (KeyError, ValueError) as exc:
                 self.reject('status', f'running status without a valid ttis value: {exc}')
                 return
             self.accept('status')
             self.started = True
             self.total_ttis = total
+            self.clock_identity = clock_identity
+            self.tolerated_publishers = tolerated
             self._clock_heard_s = time.monotonic()
             self.mark_run_start()
             self.on_start()
             if self.progress_k == total:  # (its inputs came before the status)
                 self._done()
         elif text == 'finished':
+            problem = self._forged_finished(msg)
+            if problem:
+                self.reject('status', f'finished status refused: {problem}')
+                return
             self.accept('status')
             self.finish(0, f'run finished: {status.values and status.values[0].value}')
         elif text.startswith('aborted'):
@@ -401,6 +439,29 @@ class Participant(SimNode):
             self.finish(EXIT_ABORTED, f'run {text}')
         else:
             self.reject('status', f'unknown status {text[:60]!r}')
+
+    def _forged_finished(self, msg: DiagnosticArray) -> str:
+        """Why a 'finished' status cannot be the clock's end of this run ('' if it can be):
+        it must come after this node's last TTI, be stamped with the run's last TTI, and
+        sim/status must have no publisher but the clock that announced the start (and the
+        node names it tolerates). rclpy tells a callback nothing of the sender: the graph is
+        the only proxy for its identity."""
+        if not self.started:
+            return 'the run has not started'
+        if self.progress_k != self.total_ttis:
+            return f'this node is at TTI {self.progress_k} of {self.total_ttis}'
+        last_ns = self.tti_clock.stamp_ns(self.total_ttis - 1)
+        if messages.stamp_ns(msg.header) != last_ns:
+            return (f'stamped {messages.stamp_ns(msg.header)} ns, not the last TTI '
+                    f'({last_ns} ns)')
+        topic = self.resolve_topic_name(protocol.TOPICS['status'].name)
+        publishers = [(i.node_namespace, i.node_name)
+                      for i in self.get_publishers_info_by_topic(topic)
+                      if i.node_name not in self.tolerated_publishers]
+        if publishers != [self.clock_identity]:
+            return (f'{topic} has publishers {publishers}, not only the clock that started '
+                    f'the run {self.clock_identity}')
+        return ''
 
     def on_start(self) -> None:
         """Hook: the clock announced the start of the run."""
@@ -420,12 +481,23 @@ def log_startup_error(role: str, exc: Exception) -> None:
 
 def run_node(node_class, args=None) -> int:
     """``main`` of every node: start, spin until the run ends, return the exit code."""
+    # SIGINT / SIGTERM are this function's, not rclpy's (which would shut the context down
+    # at once): the node ends its part of the run while it can still publish (the clock
+    # announces the abort, metrics writes its partial summary); a second signal stops it hard
+    signals = []
+
+    def on_signal(signum, frame):
+        if signals:
+            raise KeyboardInterrupt
+        signals.append(signal.Signals(signum).name)
+
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # rcl reports a bad --params-file / --ros-args here
         # no context, so no node and no /rosout: the console logger only
         rclpy.logging.get_logger(node_class.role).error(f'cannot start: {exc}')
         return EXIT_STARTUP
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
     try:
         try:
@@ -437,12 +509,21 @@ def run_node(node_class, args=None) -> int:
         executor.add_node(node)
         # spin_once in a loop: EventsExecutor.spin_until_future_complete (rclpy 7.1.6)
         # busy-waits without running timers, and a loop also notices an external shutdown
+        interrupted = False
         while not node.finished.done() and rclpy.ok():
+            if signals and not interrupted:
+                interrupted = True
+                node.interrupt(signals[0])
+                continue
             executor.spin_once(timeout_sec=WATCHDOG_PERIOD_S)
+        if signals:
+            return EXIT_INTERRUPTED
         return node.exit_code if node.exit_code is not None else EXIT_ABORTED
     except (KeyboardInterrupt, ExternalShutdownException):
-        return 130
+        return EXIT_INTERRUPTED
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
