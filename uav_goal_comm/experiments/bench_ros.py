@@ -62,7 +62,10 @@ def bench_processes(executor: str, episodes: int, domain_id: int, policy: str) -
         proc = subprocess.run(['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'),
                                '--executor', executor, '--episodes', str(episodes),
                                '--policy', policy, '--domain-id', str(domain_id),
-                               '--output-dir', out, '--timeout', '600'],
+                               '--output-dir', out, '--timeout', '600',
+                               # the graph the probe stands beside: no recorder, no plots
+                               # (their cost: docs/benchmarks.md)
+                               '--no-record', '--no-plot'],
                               capture_output=True, text=True, timeout=660, cwd=ROOT)
         if proc.returncode != 0:
             raise RuntimeError(f'run_all.sh failed ({proc.returncode}): {proc.stderr[-2000:]}')
