@@ -22,7 +22,9 @@ from uav_goal_comm.experiments.plot_cli import PLOTS
 from uav_goal_comm.nodes import protocol
 
 ROOT = Path(__file__).resolve().parents[1]
-EPISODES = 2
+# 1,000 TTIs: long enough (about a second on a quiet machine) for viz, which publishes at
+# most 25 times a second, to reach the recorder during the run
+EPISODES = 50
 
 
 def typestore_from_bag(reader):
@@ -81,7 +83,10 @@ def test_bag_counts_match_the_message_ledgers(recorded_run):
             assert counts[name] >= 1, name
         else:
             assert counts[name] == sent[key], f'{name}: bag {counts[name]}, sent {sent[key]}'
-            assert counts[name] >= EPISODES, name
+            # sim/done: once per participant per run; metrics/episode: every episode; the
+            # data topics: every TTI
+            least = {'done': 5, 'metrics_episode': EPISODES}.get(key, EPISODES * 20)
+            assert counts[name] >= least, name
 
 
 def test_bag_poses_equal_ttis_jsonl(recorded_run):
