@@ -502,7 +502,7 @@ def run_node(node_class, args=None) -> int:
         rclpy.logging.get_logger(node_class.role).error(f'cannot start: {exc}')
         return EXIT_STARTUP
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    node = None
+    node = executor = None
     try:
         try:
             node = node_class()
@@ -526,6 +526,10 @@ def run_node(node_class, args=None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         return EXIT_INTERRUPTED
     finally:
+        if executor is not None:
+            # before destroy_node: an executor still holding the node's events made
+            # destroy_node spin (EventHandler.__exit__) after a finished run, seen in CI
+            executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
