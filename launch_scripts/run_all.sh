@@ -31,6 +31,9 @@
 #   --no-plot           do not draw the run's PNGs (default: uav-goal-comm plot <output dir>)
 #   --viz               also start the viz node: visualization_msgs/MarkerArray on viz/markers
 #                       (BS, UAV, target, d_th circle) for RViz / Foxglove, recorded too
+#   --wait-subscribers N  every publisher also waits for N more subscribers on each of its
+#                       topics but sim/ready before the run starts (e.g. a `ros2 topic echo`
+#                       on every topic, started first); a short run can end before they match
 set -euo pipefail
 
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -42,6 +45,7 @@ nodes=(sim_clock channel uav target metrics bs_agent)
 
 policy=p_controller checkpoint='' episodes='' seed='' namespace='' executor='' subset=''
 domain_id=${ROS_DOMAIN_ID:-0} timeout_s=0 output_dir='' grace_s=20 record=1 plot=1 viz=0
+wait_subscribers=0
 params=$root/config/ros_params.yaml
 [[ -f $params ]] || params=$root/share/uav_goal_comm/config/ros_params.yaml
 overrides=() tolerated=()
@@ -67,6 +71,7 @@ while [[ $# -gt 0 ]]; do
     --no-record) record=0; shift ;;
     --no-plot) plot=0; shift ;;
     --viz) viz=1; shift ;;
+    --wait-subscribers) need "$@"; wait_subscribers=$2; shift 2 ;;
     --tolerate) need "$@"; tolerated+=("$2"); shift 2 ;;
     policy:=*) policy=${1#*:=}; shift ;;
     checkpoint:=*) checkpoint=${1#*:=}; shift ;;
@@ -82,6 +87,7 @@ done
 [[ $domain_id =~ ^[0-9]+$ ]] && (( domain_id <= 232 )) || die "--domain-id must be 0..232, got '$domain_id'"
 [[ $timeout_s =~ ^[0-9]+$ ]] || die "--timeout must be whole seconds, got '$timeout_s'"
 [[ $grace_s =~ ^[0-9]+$ ]] || die "--grace must be whole seconds, got '$grace_s'"
+[[ $wait_subscribers =~ ^[0-9]+$ ]] && (( wait_subscribers <= 15 )) || die "--wait-subscribers must be 0..15, got '$wait_subscribers'"
 [[ -f $params ]] || die "params file not found: $params"
 [[ -n $python && -x $python ]] || die "no Python: run launch_scripts/setup.sh first"
 if [[ -n $subset ]]; then
@@ -127,7 +133,8 @@ q() { [[ $1 != *"'"* ]] || die "quotes are not allowed in '$1'"; printf "'%s'" "
 {
   echo '/**:'
   echo '  ros__parameters:'
-  echo "    recorder_subscribers: $record"  # publishers wait for the recorder too
+  echo "    extra_subscribers: $record"  # publishers wait for the recorder too
+  echo "    observer_subscribers: $wait_subscribers"  # and for --wait-subscribers
   if [[ ${#overrides[@]} -gt 0 ]]; then
     list=''
     for o in "${overrides[@]}"; do
@@ -213,7 +220,7 @@ trap on_signal INT TERM
 
 echo "run_all: policy $policy, domain $ROS_DOMAIN_ID${namespace:+, namespace /$namespace}," \
      "nodes from $bin_dir, output $output_dir"
-if [[ $record == 1 ]]; then  # every publisher waits for it (recorder_subscribers: 1)
+if [[ $record == 1 ]]; then  # every publisher waits for it (extra_subscribers: 1)
   [[ -x $bin_dir/recorder ]] || die "node executable $bin_dir/recorder missing: run launch_scripts/setup.sh"
   rec_extra=()
   [[ $viz == 1 ]] && rec_extra=(-p "extra_topics:=['viz/markers:visualization_msgs/msg/MarkerArray']")

@@ -117,7 +117,7 @@ def echoed_run(tmp_path_factory):
         run = subprocess.run(
             ['bash', str(RUN_ALL), '--domain-id', str(domain_id), '--output-dir', str(out),
              '--episodes', '50', '--set', 'timing.episode_ttis=20', '--no-record', '--no-plot',
-             '--timeout', '300'],
+             '--wait-subscribers', '1', '--timeout', '300'],
             cwd=ROOT, env=env, capture_output=True, text=True, timeout=360)
         assert run.returncode == 0, run.stdout + run.stderr
         results = {}

@@ -114,10 +114,18 @@ class SimNode(Node):
         self.start_timeout_s = self.param('start_timeout_s', 60.0, 'wall time to wait for the '
                                           'other nodes to match before giving up, s',
                                           low=0.1, high=3600.0)
-        self.recorder_subscribers = self.param(
-            'recorder_subscribers', 0, 'extra subscribers (the recorder of run_all.sh '
-            '--record) every publisher of this node waits for before the run starts, so the '
-            'bag misses nothing', low=0, high=16, read_only=True)
+        self.extra_subscribers = self.param(
+            'extra_subscribers', 0, 'extra subscribers (the recorder of run_all.sh --record) '
+            'every publisher of this node waits for before the run starts, so the bag misses '
+            'nothing', low=0, high=16, read_only=True)
+        self.observer_subscribers = self.param(
+            'observer_subscribers', 0, 'more subscribers (run_all.sh --wait-subscribers, '
+            'e.g. ros2 topic echo) every publisher of this node but sim/ready waits for '
+            'before the run starts. Not sim/ready: its pre-run messages are the handshake '
+            'itself, one per participant as it is matched, so an observer that stops after '
+            f'one message would leave the others waiting; during the run it is a heartbeat '
+            f'every {HEARTBEAT_PERIOD_S} s, which a late observer still sees', low=0, high=15,
+            read_only=True)
         self.liveness_timeout_s = self.param(
             'liveness_timeout_s', 3.0, 'during a run, a node silent for this long (wall time) '
             'counts as dead: the clock aborts naming it, participants stop if the clock is '
@@ -197,8 +205,10 @@ class SimNode(Node):
         publishes, subscribes = protocol.expected_matches(self.role)
         missing = []
         for key in self._publishers_by_key:
-            # + the recorder, which subscribes to every topic, when a run is recorded
-            count = publishes.get(key, 0) + self.recorder_subscribers
+            # + the recorder (it subscribes to every topic) and other announced observers
+            count = publishes.get(key, 0) + self.extra_subscribers
+            if key != 'ready':
+                count += self.observer_subscribers
             if count:
                 got = self._publishers_by_key[key].get_subscription_count()
                 if got < count:
