@@ -13,28 +13,23 @@ bag, writes ``metadata.yaml`` and exits; SIGINT / SIGTERM do the same at once.
 from __future__ import annotations
 
 import importlib
-import signal
 import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-import rclpy
-from rclpy.executors import ExternalShutdownException
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from rclpy.serialization import deserialize_message
-from rclpy.signals import SignalHandlerOptions
 
 from uav_goal_comm.bag import BagError
 from uav_goal_comm.bag import BagWriter
 from uav_goal_comm.bag import qos_dict
 
 from . import protocol
-from .common import EXIT_STARTUP
 from .common import steady_clock
+from .observer import run_observer
 
 #: what the recorder asks for: it matches every RELIABLE publisher and loses nothing
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
@@ -113,34 +108,8 @@ class Recorder(Node):
 
 
 def main(args=None) -> int:
-    stop = []  # SIGINT / SIGTERM: leave the loop at once and close cleanly (rclpy's own
-    # handlers are off: with them a SIGTERM at a busy moment could leave the bag unclosed)
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.append(True))
-    try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:
-        print(f'recorder: cannot start: {exc}', file=sys.stderr)
-        return EXIT_STARTUP
-    node = None
-    try:
-        try:
-            node = Recorder()
-        except BagError as exc:
-            rclpy.logging.get_logger('recorder').error(f'cannot start: {exc}')
-            return EXIT_STARTUP
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not node.done and not stop:
-            executor.spin_once(timeout_sec=0.1)
-        return 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_observer('recorder', Recorder, (BagError,), args, done=lambda node: node.done,
+                        close=lambda node: node.close())
 
 
 if __name__ == '__main__':

@@ -11,21 +11,16 @@ starts it with ``--viz`` (off by default).
 from __future__ import annotations
 
 import math
-import signal
 import sys
 import time
 
 from geometry_msgs.msg import Point
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-import rclpy
-from rclpy.executors import ExternalShutdownException
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
 
@@ -33,7 +28,7 @@ from uav_goal_comm.core.config import load_scenario
 from uav_goal_comm.core.config import ScenarioError
 
 from . import protocol
-from .common import EXIT_STARTUP
+from .observer import run_observer
 
 #: the observer reads only the latest pose; depth 1, so it never holds the publishers back
 VIZ_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -106,33 +101,7 @@ class Viz(Node):
 
 
 def main(args=None) -> int:
-    stop = []  # SIGINT / SIGTERM: leave the loop at once and close cleanly (rclpy's own
-    # handlers are off: with them a SIGTERM at a busy moment could leave the bag unclosed)
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.append(True))
-    try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:
-        rclpy.logging.get_logger('viz').error(f'cannot start: {exc}')
-        return EXIT_STARTUP
-    node = None
-    try:
-        try:
-            node = Viz()
-        except (ScenarioError, ValueError) as exc:
-            rclpy.logging.get_logger('viz').error(f'cannot start: {exc}')
-            return EXIT_STARTUP
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not stop:
-            executor.spin_once(timeout_sec=0.1)
-        return 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_observer('viz', Viz, (ScenarioError, ValueError), args)
 
 
 if __name__ == '__main__':
