@@ -50,6 +50,7 @@ from .features import feature_spec as history_feature_spec
 from .features import FeatureEncoder
 from .network import QNetwork
 from .replay import ReplayBuffer
+from .trainer import dqn_update
 
 #: per-axis grid-step offsets of the residual action, (9, 2): index = (ox + 1) * 3 + (oy + 1)
 OFFSETS = np.array([(ox, oy) for ox in (-1, 0, 1) for oy in (-1, 0, 1)], dtype=np.int64)
@@ -322,7 +323,9 @@ def _train(scenario, config, seed, validation_seed, front):
             for group in optimizer.param_groups:
                 group['lr'] = config.learning_rate * (1.0 - 0.95 * updates
                                                       / config.total_updates)
-            _update(online, target, optimizer, loss_fn, replay, replay_rng, config)
+            dqn_update(online, target, optimizer, loss_fn, replay, replay_rng,
+                       batch_size=config.batch_size, gamma=config.gamma, double_dqn=True,
+                       max_grad_norm=config.max_grad_norm)
             updates += 1
             if updates % config.target_update_interval == 0:
                 target.load_state_dict(online.state_dict())
@@ -352,20 +355,3 @@ def _train(scenario, config, seed, validation_seed, front):
     return PlusResult(online, spec, scenario, config, seed, validation_seed,
                       chosen_snapshot[1], time.perf_counter() - start, history,
                       [list(p) for p in front])
-
-
-def _update(online, target, optimizer, loss_fn, replay, rng, config):
-    sample = replay.sample(config.batch_size, rng)
-    s = torch.from_numpy(sample.features)
-    a = torch.from_numpy(sample.actions)
-    r = torch.from_numpy(sample.rewards)
-    s2 = torch.from_numpy(sample.next_features)
-    with torch.no_grad():
-        best = online(s2).argmax(dim=1, keepdim=True)
-        y = r + config.gamma * target(s2).gather(1, best).squeeze(1)
-    q = online(s).gather(1, a.unsqueeze(1)).squeeze(1)
-    loss = loss_fn(q, y)
-    optimizer.zero_grad(set_to_none=True)
-    loss.backward()
-    nn.utils.clip_grad_norm_(online.parameters(), config.max_grad_norm)
-    optimizer.step()

@@ -236,24 +236,35 @@ def _train(scenario, config, seed, d_th, eval_seed, log_csv, progress, on_log):
 
 
 def _update(online, target, optimizer, loss_fn, replay, rng, config):
-    sample = replay.sample(config.batch_size, rng)
+    return dqn_update(online, target, optimizer, loss_fn, replay, rng,
+                      batch_size=config.batch_size, gamma=config.gamma,
+                      double_dqn=config.double_dqn, max_grad_norm=config.max_grad_norm)
+
+
+def dqn_update(online, target, optimizer, loss_fn, replay, rng, *, batch_size: int,
+               gamma: float, double_dqn: bool, max_grad_norm: float) -> tuple[float, float]:
+    """One gradient step on a replay minibatch: the (double) DQN target
+    ``r + gamma * Q*(s', a')`` (``a'`` the online argmax if ``double_dqn``, else the target
+    network's max), the loss, a gradient-norm clip (off when ``max_grad_norm`` is 0).
+    Returns (loss, mean Q of the batch). Shared by DeepP (trainer) and DeepP+."""
+    sample = replay.sample(batch_size, rng)
     s = torch.from_numpy(sample.features)
     a = torch.from_numpy(sample.actions)
     r = torch.from_numpy(sample.rewards)
     s2 = torch.from_numpy(sample.next_features)
     with torch.no_grad():
-        if config.double_dqn:
+        if double_dqn:
             best = online(s2).argmax(dim=1, keepdim=True)
             next_q = target(s2).gather(1, best).squeeze(1)
         else:
             next_q = target(s2).max(dim=1).values
-        y = r + config.gamma * next_q
+        y = r + gamma * next_q
     q = online(s).gather(1, a.unsqueeze(1)).squeeze(1)
     loss = loss_fn(q, y)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
-    if config.max_grad_norm > 0:
-        nn.utils.clip_grad_norm_(online.parameters(), config.max_grad_norm)
+    if max_grad_norm > 0:
+        nn.utils.clip_grad_norm_(online.parameters(), max_grad_norm)
     optimizer.step()
     return float(loss.detach()), float(q.detach().mean())
 
