@@ -42,9 +42,10 @@ def check_fuzzed_accounting(clean: dict, fuzzed: dict, fuzz_counts: dict,
     """Race-free by construction: on every ``exact`` topic each receiver accepted exactly
     what it accepted in the clean run (no fuzz message was taken: a duplicate of a legitimate
     message may be taken in its place, then the original is rejected), and on every input
-    topic it rejected more than in the clean run but at most the clean run's rejections plus
-    the fuzz it was sent (a fuzz message still queued when a node stopped, or sent after its
-    last ledger, is not counted; so no equality). Returns (rejections the fuzz caused, fuzz
+    topic the fuzz reached it rejected more than in the clean run (the same where the fuzz
+    sent nothing) but at most the clean run's rejections plus the fuzz it was sent (a fuzz
+    message still queued when a node stopped, or sent after its last ledger, is not counted;
+    so no equality). Returns (rejections the fuzz caused, fuzz
     deliveries = messages x their subscribers)."""
     delivered = _delivered(fuzz_counts)
     caused = expected = 0
@@ -53,8 +54,11 @@ def check_fuzzed_accounting(clean: dict, fuzzed: dict, fuzz_counts: dict,
             got, want = fuzzed[role]['received'][key], clean[role]['received'][key]
             if key in exact:
                 assert got['accepted'] == want['accepted'], (role, key, got, want)
-            assert want['rejected'] < got['rejected'] <= want['rejected'] + delivered[key], (
-                role, key, got, want, delivered[key])
+            # more than the clean run where the fuzz sent something; a topic the fuzzer's
+            # draws left alone (seen: no sim/status fuzz over 149 TTIs of a loaded run) equal
+            fuzzed_some = 1 if delivered[key] else 0
+            assert (want['rejected'] + fuzzed_some <= got['rejected']
+                    <= want['rejected'] + delivered[key]), (role, key, got, want, delivered[key])
             caused += got['rejected'] - want['rejected']
             expected += delivered[key]
     # /clock: the participants' guard drops the negative times before rclpy's TimeSource

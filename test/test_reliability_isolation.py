@@ -48,11 +48,12 @@ def _check(out, seed, records):
 
 
 @pytest.mark.parametrize('separation', ['domain_ids', 'namespaces'])
-def test_two_simultaneous_runs_do_not_see_each_other(tmp_path, ros_domain_id, separation):
+def test_two_simultaneous_runs_do_not_see_each_other(tmp_path, ros_domain_id, separation,
+                                                     another_ros_domain_id):
     """Run a goes on until run b has finished (so b ran entirely inside a), then is stopped
     with Ctrl-C; a's records so far and all of b's equal their own references."""
     if separation == 'domain_ids':
-        where = {'a': ((ros_domain_id + 99) % 200 + 1, None), 'b': (ros_domain_id, None)}
+        where = {'a': (another_ros_domain_id, None), 'b': (ros_domain_id, None)}
     else:
         where = {'a': (ros_domain_id, 'sim_a'), 'b': (ros_domain_id, 'sim_b')}
     a = _start(tmp_path / 'a', where['a'][0], 1, where['a'][1], 10 ** 6)

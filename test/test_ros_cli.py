@@ -83,10 +83,6 @@ def wait_for_subscribers(domain_id, topics, timeout_s):
         rclpy.shutdown(context=context)
 
 
-def module_domain(offset):
-    return 1 + (os.getpid() * 37 + offset) % 200
-
-
 def stop(proc, timeout=60):
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
@@ -98,11 +94,11 @@ def stop(proc, timeout=60):
 
 
 @pytest.fixture(scope='module')
-def echoed_run(tmp_path_factory):
+def echoed_run(tmp_path_factory, lease_domain):
     """`ros2 topic echo --once` on every topic of protocol.TOPICS, started first, then a
     short recorded run_all.sh run: every topic, sim/status and the final diagnostics
     included, has a message during it."""
-    domain_id = module_domain(151)
+    domain_id = lease_domain()
     env = cli_env(domain_id)
     out = tmp_path_factory.mktemp('echoed_run')
     echoes = {}
@@ -133,9 +129,9 @@ def echoed_run(tmp_path_factory):
 
 
 @pytest.fixture(scope='module')
-def graph(tmp_path_factory):
+def graph(tmp_path_factory, lease_domain):
     """A long run_all.sh graph for the live checks; stopped (SIGINT) afterwards."""
-    domain_id = module_domain(150)
+    domain_id = lease_domain()
     env = cli_env(domain_id)
     out = tmp_path_factory.mktemp('cli_graph')
     run = subprocess.Popen(
@@ -213,10 +209,14 @@ def test_ros2_topic_echo_once_on_every_topic(echoed_run):
 
 
 def test_ros2_topic_hz_channel_ack(graph):
-    proc = subprocess.run(['timeout', '-s', 'INT', '15', str(ROS2), 'topic', 'hz',
-                           '--window', '20', '/channel/ack'], env=graph['env'],
-                          capture_output=True, text=True, timeout=60)
-    rates = [float(x) for x in re.findall(r'average rate: ([0-9.]+)', proc.stdout)]
+    for wall_s in (15, 30, 60):  # start-up and discovery take longer on a busy machine
+        proc = subprocess.run(['timeout', '-s', 'INT', str(wall_s), str(ROS2), 'topic', 'hz',
+                               '--window', '20', '/channel/ack'], env=graph['env'],
+                              capture_output=True, text=True, timeout=wall_s + 60)
+        rates = [float(x) for x in re.findall(r'average rate: ([0-9.]+)', proc.stdout)]
+        if rates:
+            break
+    assert graph['run'].poll() is None, 'the graph stopped'
     assert rates and all(r > 0 for r in rates), proc.stdout + proc.stderr
 
 

@@ -50,9 +50,9 @@ def _types_of(msgtype, text):
 
 
 @pytest.fixture(scope='module')
-def recorded_run(tmp_path_factory):
+def recorded_run(tmp_path_factory, lease_domain):
     out = tmp_path_factory.mktemp('recorded')
-    domain_id = 1 + (__import__('os').getpid() * 37 + 152) % 200
+    domain_id = lease_domain()
     proc = run_all(out, domain_id, '--episodes', str(EPISODES), '--seed', '4', '--viz',
                    plot=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
