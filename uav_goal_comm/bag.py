@@ -24,6 +24,8 @@ import yaml
 
 #: rosbag2's metadata.yaml version of ROS 2 Jazzy (QoS profiles as a YAML list)
 METADATA_VERSION = 9
+#: the MCAP metadata record rosbag2's MCAP storage writes the bag's metadata into
+METADATA_RECORD = 'rosbag2'
 SEPARATOR = '=' * 80
 PRIMITIVES = frozenset((
     'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16', 'int32',
@@ -109,14 +111,32 @@ def message_definition(type_name: str, dirs: list[Path] | None = None) -> str:
     return '\n'.join(parts) + '\n'
 
 
-def qos_dict(reliability: str, durability: str, history: str, depth: int) -> dict:
-    """One offered QoS profile in the metadata.yaml (v9) form; durations left at 'infinite'
-    (rosbag2 writes those as the largest sec/nsec)."""
-    infinite = {'sec': 2147483647, 'nsec': 4294967295}
+#: rmw's RMW_DURATION_INFINITE (INT64_MAX nanoseconds), what the graph reports for an
+#: infinite deadline / lifespan / lease duration
+INFINITE_NS = 2 ** 63 - 1
+
+
+def rmw_time(duration_ns: int) -> dict:
+    """A duration in nanoseconds as rosbag2 writes an rmw_time_t: ``{sec, nsec}``
+    (INFINITE_NS -> ``{sec: 9223372036, nsec: 854775807}``, RMW_DURATION_INFINITE)."""
+    duration_ns = int(duration_ns)
+    if duration_ns < 0:
+        raise BagError(f'negative QoS duration: {duration_ns} ns')
+    return {'sec': duration_ns // 1_000_000_000, 'nsec': duration_ns % 1_000_000_000}
+
+
+def qos_dict(reliability: str, durability: str, history: str, depth: int,
+             deadline_ns: int = INFINITE_NS, lifespan_ns: int = INFINITE_NS,
+             liveliness: str = 'automatic', liveliness_lease_duration_ns: int = INFINITE_NS,
+             avoid_ros_namespace_conventions: bool = False) -> dict:
+    """One offered QoS profile in the metadata.yaml (v9) form, the keys and policy names that
+    rosbag2 jazzy writes and reads (rmw's names: 'keep_last', 'reliable', 'volatile',
+    'automatic', 'unknown', ...); durations in nanoseconds."""
     return {'history': history, 'depth': int(depth), 'reliability': reliability,
-            'durability': durability, 'deadline': dict(infinite), 'lifespan': dict(infinite),
-            'liveliness': 'automatic', 'liveliness_lease_duration': dict(infinite),
-            'avoid_ros_namespace_conventions': False}
+            'durability': durability, 'deadline': rmw_time(deadline_ns),
+            'lifespan': rmw_time(lifespan_ns), 'liveliness': liveliness,
+            'liveliness_lease_duration': rmw_time(liveliness_lease_duration_ns),
+            'avoid_ros_namespace_conventions': bool(avoid_ros_namespace_conventions)}
 
 
 class BagWriter:
@@ -177,13 +197,8 @@ class BagWriter:
     def counts(self) -> dict[str, int]:
         return {topic: entry['count'] for topic, entry in self._topics.items()}
 
-    def close(self) -> Path:
-        """Finish the MCAP file and write metadata.yaml; returns its path."""
-        if self.closed:
-            return self.directory / 'metadata.yaml'
-        self._writer.finish()
-        self._stream.close()
-        self.closed = True
+    def metadata(self) -> dict:
+        """The bag's rosbag2_bagfile_information (metadata.yaml v9, as rosbag2 jazzy writes it)."""
         start = self.first_ns or 0
         duration = (self.last_ns - self.first_ns) if self.first_ns is not None else 0
         total = sum(self.counts().values())
@@ -193,7 +208,7 @@ class BagWriter:
                                       'type_description_hash': entry['hash']},
                    'message_count': entry['count']}
                   for topic, entry in self._topics.items()]
-        info = {'version': METADATA_VERSION, 'storage_identifier': 'mcap',
+        return {'version': METADATA_VERSION, 'storage_identifier': 'mcap',
                 'duration': {'nanoseconds': duration},
                 'starting_time': {'nanoseconds_since_epoch': start},
                 'message_count': total, 'topics_with_message_count': topics,
@@ -203,6 +218,20 @@ class BagWriter:
                            'starting_time': {'nanoseconds_since_epoch': start},
                            'duration': {'nanoseconds': duration}, 'message_count': total}],
                 'custom_data': {'recorder': 'uav_goal_comm'}, 'ros_distro': 'jazzy'}
+
+    def close(self) -> Path:
+        """Finish the MCAP file and write metadata.yaml; returns its path. The MCAP file also
+        gets the metadata record rosbag2's MCAP storage writes on close (name ``rosbag2``, key
+        ``serialized_metadata``: the same information as metadata.yaml), which rosbag2 reads
+        when it opens the .mcap file without its metadata.yaml."""
+        if self.closed:
+            return self.directory / 'metadata.yaml'
+        info = self.metadata()
+        self._writer.add_metadata(
+            METADATA_RECORD, {'serialized_metadata': yaml.safe_dump(info, sort_keys=False)})
+        self._writer.finish()
+        self._stream.close()
+        self.closed = True
         path = self.directory / 'metadata.yaml'
         path.write_text(yaml.safe_dump({'rosbag2_bagfile_information': info}, sort_keys=False),
                         encoding='utf-8')

@@ -45,6 +45,17 @@ def _policy_name(policy) -> str:
     return policy.name.lower()
 
 
+def offered_qos(profile) -> dict:
+    """A publisher's QoS as the graph reports it, in the metadata.yaml form (the graph knows no
+    history and depth of a remote endpoint: 'unknown' and 0, as ``ros2 bag record`` writes)."""
+    return qos_dict(
+        _policy_name(profile.reliability), _policy_name(profile.durability),
+        _policy_name(profile.history), profile.depth, deadline_ns=profile.deadline.nanoseconds,
+        lifespan_ns=profile.lifespan.nanoseconds, liveliness=_policy_name(profile.liveliness),
+        liveliness_lease_duration_ns=profile.liveliness_lease_duration.nanoseconds,
+        avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions)
+
+
 class Recorder(Node):
     role = 'recorder'
 
@@ -93,10 +104,8 @@ class Recorder(Node):
         if topic not in self._qos_known:  # the publishers' offered QoS, while they exist
             self._qos_known.add(topic)
             infos = self.get_publishers_info_by_topic(topic)
-            self.bag.set_qos(topic, [qos_dict(
-                _policy_name(i.qos_profile.reliability), _policy_name(i.qos_profile.durability),
-                _policy_name(i.qos_profile.history), i.qos_profile.depth) for i in infos],
-                str(infos[0].topic_type_hash) if infos else '')
+            self.bag.set_qos(topic, [offered_qos(i.qos_profile) for i in infos],
+                             str(infos[0].topic_type_hash) if infos else '')
         self.bag.write(topic, data, now_ns)
 
     def close(self) -> None:
