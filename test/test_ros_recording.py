@@ -264,8 +264,10 @@ def test_foxglove_readers_decode_every_message_as_rosbags_counts_them(recorded_r
     assert result['profile'] == 'ros2' and result['files'] == ['bag_0.mcap']
     counts = collections.Counter()
     with Reader(recorded_run / 'bag') as reader:
+        store = typestore_from_bag(reader)
         types = {c.topic: c.msgtype for c in reader.connections}
-        for conn, _, _ in reader.messages():
+        for conn, _, raw in reader.messages():
+            store.deserialize_cdr(raw, conn.msgtype)  # rosbags decodes every message too
             counts[conn.topic] += 1
     # a topic without messages has no MCAP channel, so Foxglove does not list it
     assert {topic: t['count'] for topic, t in result['topics'].items()} == dict(counts)
