@@ -1,7 +1,7 @@
 """run_all.sh records the run as a rosbag2 bag (metadata.yaml + MCAP) and draws its PNGs;
 the bag is read back with rosbags, an independent reader, whose types come only from the
 ros2msg schemas stored in the bag, and with the readers Foxglove opens bags with (@mcap/core,
-@foxglove/rosmsg, @foxglove/rosmsg2-serialization; tools/foxglove_check, run by node); its
+@foxglove/rosmsg, @foxglove/rosmsg2-serialization; test/foxglove_check, run by node); its
 metadata.yaml is checked against the fields and value forms rosbag2 jazzy reads."""
 
 import collections
@@ -190,9 +190,9 @@ def test_bag_writer_refuses_a_non_empty_directory(tmp_path):
     assert (tmp_path / 'x').read_text() == 'keep me'
 
 
-# --- the bag read by Foxglove's readers (tools/foxglove_check/check_bag.mjs under node) ---
+# --- the bag read by Foxglove's readers (test/foxglove_check/check_bag.mjs under node) ---
 
-FOXGLOVE_CHECK = ROOT / 'tools' / 'foxglove_check'
+FOXGLOVE_CHECK = ROOT / 'test' / 'foxglove_check'
 #: bounds `npm ci` (a first install fetches ~1 MB from the registry; later ones hit npm's cache)
 NPM_TIMEOUT_S = 240
 #: what npm prints when the registry cannot be reached (then the test skips, naming it)
