@@ -121,3 +121,19 @@ class DownlinkChannel:
         repetition = resolve_repetitions(decodable, t_tr_s, k_max, self.repetition_interval_s,
                                          self.tti_s, repetition_major=True)
         return ChannelOutcome(repetition, linear_to_db(snr).T, los.T, link)
+
+    def skip_ttis(self, ttis: int, batch_size: int = 1) -> None:
+        """Advance the stream past ``ttis`` calls of ``transmit`` with ``batch_size`` episodes
+        without computing them: the same draws, in the same order, values discarded.
+
+        Exact because ``transmit`` draws the same shapes every TTI whatever its inputs (the
+        number of bits a draw consumes depends on the stream alone, not on the inputs), so a
+        channel skipped to TTI k continues bit for bit like one that transmitted TTIs 0..k-1.
+        """
+        if isinstance(ttis, bool) or not isinstance(ttis, (int, np.integer)) or ttis < 0:
+            raise ValueError(f'ttis must be a non-negative integer, got {ttis!r}')
+        uniform = np.empty((self.k_cap, batch_size))
+        exponential = np.empty((self.k_cap, batch_size))
+        for _ in range(int(ttis)):
+            self.rng.random(out=uniform)
+            self.rng.standard_exponential(out=exponential)

@@ -40,10 +40,24 @@ class TargetModel:
         self._advance_motion()
         return subsamples
 
+    def skip_episodes(self, episodes: int, episode_ttis: int) -> None:
+        """Advance the stream past ``episodes`` episodes of ``episode_ttis`` TTIs (each a
+        ``reset()`` and ``episode_ttis`` calls of ``step()``) without flying them: the same
+        draws in the same order, values discarded. Exact because every reset and every step
+        draws a fixed shape whatever the state. The state is left as it was: call
+        ``reset()`` next, as at any episode start."""
+        for name, value in (('episodes', episodes), ('episode_ttis', episode_ttis)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+                raise ValueError(f'{name} must be a non-negative integer, got {value!r}')
+        self._skip_draws(int(episodes), int(episode_ttis))
+
     def _reset_motion(self) -> None:
         raise NotImplementedError
 
     def _advance_motion(self) -> None:
+        raise NotImplementedError
+
+    def _skip_draws(self, episodes: int, episode_ttis: int) -> None:
         raise NotImplementedError
 
 
@@ -62,6 +76,12 @@ class GaussMarkovTarget(TargetModel):
     def _advance_motion(self) -> None:
         w = self.rng.standard_normal((self.batch_size, 2))
         self.velocity_mps[:, :2] = self.memory * self.velocity_mps[:, :2] + self.innovation_mps * w
+
+    def _skip_draws(self, episodes: int, episode_ttis: int) -> None:
+        # one (B, 2) normal draw per reset and per step; a fill of n normals consumes the
+        # stream exactly like n single draws in C order, so whole chunks can be drawn at once
+        _skip_in_chunks(self.rng.standard_normal,
+                        episodes * (1 + episode_ttis) * self.batch_size * 2)
 
 
 class RandomTurnsTarget(TargetModel):
@@ -84,9 +104,28 @@ class RandomTurnsTarget(TargetModel):
         self.heading_rad = self.heading_rad + np.where(turn, angle, 0.0)
         self._set_velocity()
 
+    def _skip_draws(self, episodes: int, episode_ttis: int) -> None:
+        # B uniforms per reset, 2 B per step (random, uniform); Generator.random and .uniform
+        # both take one double (one 64-bit output) per value, so they can be skipped as one
+        _skip_in_chunks(self.rng.random,
+                        episodes * (1 + 2 * episode_ttis) * self.batch_size)
+
     def _set_velocity(self) -> None:
         self.velocity_mps[:, 0] = self.speed_mps * np.cos(self.heading_rad)
         self.velocity_mps[:, 1] = self.speed_mps * np.sin(self.heading_rad)
+
+
+#: values drawn per call while skipping (bounds the memory of a long fast-forward)
+_SKIP_CHUNK = 1 << 16
+
+
+def _skip_in_chunks(draw, count: int) -> None:
+    """Call ``draw(out=buffer)`` until ``count`` values have been drawn and discarded."""
+    buffer = np.empty(min(count, _SKIP_CHUNK))
+    while count > 0:
+        part = buffer[:min(count, _SKIP_CHUNK)]
+        draw(out=part)
+        count -= len(part)
 
 
 TARGET_MODELS = {'gauss_markov': GaussMarkovTarget, 'random_turns': RandomTurnsTarget}
