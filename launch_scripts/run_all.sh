@@ -2,7 +2,8 @@
 # Run the whole ROS 2 simulation: every node (sim_clock, bs_agent, channel, uav, target,
 # metrics) as its own process with the params file, wait for the metrics summary, print it.
 # Every process started here is stopped on exit, error or Ctrl-C; the exit code is non-zero
-# if any node failed.
+# if any node failed. A node that dies is respawned (uav_goal_comm/nodes/supervisor.py): the
+# graph restarts and resumes at the last whole episode, with the same records.
 #
 # usage: launch_scripts/run_all.sh [options] [name:=value ...]
 #   --policy NAME       p_controller (default) | dqn | velocity_oracle   (or policy:=NAME)
@@ -19,6 +20,11 @@
 #   --timeout S         give up after S wall seconds (default 0 = no limit)
 #   --tolerate NODE     let node NODE publish on the lock-step topics beside the six (a test's
 #                       fuzzer); repeatable. Any other extra publisher fails the run
+#   --respawn           (default with all six nodes) when a node dies (killed by any signal,
+#                       SIGKILL too, or stopped/hung past liveness_timeout_s), restart every
+#                       node to resume the run at its last whole episode (same records)
+#   --no-respawn        (default with --nodes) the first death fails the run
+#   --max-restarts N    restarts each node may cause before the run fails (default 3)
 #   --grace S           when a node fails, wait up to S wall seconds for the others to stop
 #                       on their own (the clock aborts the run, metrics writes the partial
 #                       summary) before stopping them (default 20)
@@ -45,7 +51,7 @@ nodes=(sim_clock channel uav target metrics bs_agent)
 
 policy=p_controller checkpoint='' episodes='' seed='' namespace='' executor='' subset=''
 domain_id=${ROS_DOMAIN_ID:-0} timeout_s=0 output_dir='' grace_s=20 record=1 plot=1 viz=0
-wait_subscribers=0
+wait_subscribers=0 respawn='' max_restarts=3
 params=$root/config/ros_params.yaml
 [[ -f $params ]] || params=$root/share/uav_goal_comm/config/ros_params.yaml
 overrides=() tolerated=()
@@ -67,6 +73,9 @@ while [[ $# -gt 0 ]]; do
     --timeout) need "$@"; timeout_s=$2; shift 2 ;;
     --grace) need "$@"; grace_s=$2; shift 2 ;;
     --nodes) need "$@"; subset=$2; shift 2 ;;
+    --respawn) respawn=1; shift ;;
+    --no-respawn) respawn=0; shift ;;
+    --max-restarts) need "$@"; max_restarts=$2; shift 2 ;;
     --record) record=1; shift ;;
     --no-record) record=0; shift ;;
     --no-plot) plot=0; shift ;;
@@ -87,6 +96,7 @@ done
 [[ $domain_id =~ ^[0-9]+$ ]] && (( domain_id <= 232 )) || die "--domain-id must be 0..232, got '$domain_id'"
 [[ $timeout_s =~ ^[0-9]+$ ]] || die "--timeout must be whole seconds, got '$timeout_s'"
 [[ $grace_s =~ ^[0-9]+$ ]] || die "--grace must be whole seconds, got '$grace_s'"
+[[ $max_restarts =~ ^[0-9]+$ ]] || die "--max-restarts must be a non-negative integer, got '$max_restarts'"
 [[ $wait_subscribers =~ ^[0-9]+$ ]] && (( wait_subscribers <= 15 )) || die "--wait-subscribers must be 0..15, got '$wait_subscribers'"
 [[ -f $params ]] || die "params file not found: $params"
 [[ -n $python && -x $python ]] || die "no Python: run launch_scripts/setup.sh first"
@@ -101,6 +111,8 @@ if [[ -n $subset ]]; then
   nodes=("${chosen[@]}")
 fi
 has_node() { [[ " ${nodes[*]} " == *" $1 "* ]]; }
+# a resume restarts the whole graph, so respawn needs all six here (--nodes: off unless asked)
+[[ -n $respawn ]] || { [[ -n $subset ]] && respawn=0 || respawn=1; }
 
 # where the node executables are: colcon/ament (lib/uav_goal_comm) or the venv (bin)
 bin_dir=${UAV_GOAL_COMM_BIN:-}
@@ -224,6 +236,8 @@ if [[ $record == 1 ]]; then  # every publisher waits for it (extra_subscribers: 
   [[ -x $bin_dir/recorder ]] || die "node executable $bin_dir/recorder missing: run launch_scripts/setup.sh"
   rec_extra=()
   [[ $viz == 1 ]] && rec_extra=(-p "extra_topics:=['viz/markers:visualization_msgs/msg/MarkerArray']")
+  # with respawn an aborted run may be resumed: the recorder goes on until it finishes
+  [[ $respawn == 1 ]] && rec_extra+=(-p stop_after_abort:=false)
   "$bin_dir/recorder" "${ros_args[@]}" -p "bag_dir:=$output_dir/bag" "${rec_extra[@]}" \
     >"$output_dir/recorder.log" 2>&1 &
   pid_of[recorder]=$!
@@ -234,40 +248,15 @@ if [[ $viz == 1 ]]; then  # an observer: nobody waits for it; stopped with the r
   pid_of[viz]=$!
   echo "viz ${pid_of[viz]}" >>"$output_dir/pids"
 fi
-for node in "${nodes[@]}"; do
-  "$bin_dir/$node" "${ros_args[@]}" >"$output_dir/$node.log" 2>&1 &
-  pid_of[$node]=$!
-  echo "$node ${pid_of[$node]}" >>"$output_dir/pids"
-done
-
-# Wait for every node; the first one that fails stops the run.
+# The supervisor starts the nodes, respawns them (--respawn) or fails the run at the first
+# death the way this script did before (the others get --grace s to stop, then are stopped).
+supervise=(--output-dir "$output_dir" --bin-dir "$bin_dir" --grace "$grace_s"
+           --nodes "$(IFS=,; echo "${nodes[*]}")" --max-restarts "$max_restarts")
+[[ $respawn == 1 ]] || supervise+=(--no-respawn)
+"$python" -m uav_goal_comm.nodes.supervisor "${supervise[@]}" -- "${ros_args[@]}" &
+pid_of[supervisor]=$!
 start=$SECONDS
-declare -A rc_of=()
-while [[ ${#rc_of[@]} -lt ${#nodes[@]} ]]; do
-  for node in "${nodes[@]}"; do
-    [[ -n ${rc_of[$node]:-} ]] && continue
-    kill -0 "${pid_of[$node]}" 2>/dev/null && continue
-    rc=0; wait "${pid_of[$node]}" || rc=$?
-    rc_of[$node]=$rc
-    if [[ $rc != 0 ]]; then
-      echo "run_all: $node exited with code $rc; last lines of $output_dir/$node.log:" >&2
-      tail -n 15 "$output_dir/$node.log" >&2
-      # the others notice (the clock names the dead node and aborts the run, metrics or
-      # the clock writes the partial summary): give them the grace period to do so
-      for _ in $(seq $((grace_s * 10))); do
-        any=0
-        for other in "${nodes[@]}"; do kill -0 "${pid_of[$other]}" 2>/dev/null && any=1; done
-        [[ $any == 0 ]] && break
-        sleep 0.1
-      done
-      grep -h 'aborted: ' "$output_dir/sim_clock.log" 2>/dev/null | tail -n 1 | \
-        sed 's/^.*\]: /run_all: sim_clock: /' >&2 || true
-      [[ -f $output_dir/summary.json ]] && \
-        echo "run_all: partial results (marked incomplete) in $output_dir" >&2
-      cleanup
-      exit 1
-    fi
-  done
+while kill -0 "${pid_of[supervisor]}" 2>/dev/null; do
   if [[ $record == 1 ]] && ! grep -q 'recording .* topics' "$output_dir/recorder.log" &&
      ! kill -0 "${pid_of[recorder]}" 2>/dev/null; then
     echo "run_all: the recorder failed to start; $output_dir/recorder.log:" >&2
@@ -282,6 +271,12 @@ while [[ ${#rc_of[@]} -lt ${#nodes[@]} ]]; do
   fi
   sleep 0.1
 done
+rc=0; wait "${pid_of[supervisor]}" || rc=$?
+unset "pid_of[supervisor]"
+if [[ $rc != 0 ]]; then
+  cleanup
+  exit 1
+fi
 
 if ! has_node metrics; then  # the summary is written where metrics runs
   echo "run_all: ${nodes[*]} finished; the summary is written where metrics runs"

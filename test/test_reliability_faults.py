@@ -1,6 +1,7 @@
 """Nothing lost and nothing silent: message accounting with loss detection, and SIGKILL of
-any one node process mid-run (the clock names it, partial results are written and marked
-incomplete, run_all.sh exits non-zero and stops the rest)."""
+any one node process mid-run without respawn (the clock names it, partial results are written
+and marked incomplete, run_all.sh --no-respawn exits non-zero and stops the rest; with
+respawn, the default: test_reliability_respawn.py)."""
 
 import json
 import os
@@ -97,7 +98,7 @@ def test_sigkill_of_any_node_mid_run(tmp_path, ros_domain_id, role):
     out = tmp_path / 'run'
     cmd = ['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'), '--domain-id',
            str(ros_domain_id), '--output-dir', str(out), '--episodes', str(10 ** 6),
-           '--timeout', '200'] + [a for o in OVERRIDES for a in ('--set', o)]
+           '--timeout', '200', '--no-respawn'] + [a for o in OVERRIDES for a in ('--set', o)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     try:

@@ -62,6 +62,12 @@ class BsAgentNode(Participant):
         self.inbox.expect('target_odom', 0)
         self.sent: tuple[np.ndarray, int] | None = None  # (velocity (1, 3), K_max) of TTI k
 
+    def on_position(self, first_tti: int) -> None:
+        # an episode start: _act resets the observation history and the policy there
+        self.k = first_tti
+        self.inbox.expect('uav_pose', first_tti)
+        self.inbox.expect('target_odom', first_tti)
+
     def _on_uav_pose(self, raw: bytes) -> None:
         if self.take_raw('uav_pose', raw, cdr.POSE_STAMPED, lambda block: protocol.finite_vector(
                 block[0, :3], 3, 'uav/pose')) is not None:

@@ -43,6 +43,11 @@ class ChannelNode(Participant):
         self.inbox = protocol.Inbox(('uav_pose', 'bs_command'))
         self._expect(0)
 
+    def on_position(self, first_tti: int) -> None:
+        # the stream as it is after transmitting TTIs 0 .. first_tti - 1
+        self.channel.skip_ttis(first_tti)
+        self._expect(first_tti)
+
     def _expect(self, k: int) -> None:
         self.inbox.expect('uav_pose', k)
         self.inbox.expect('bs_command', k)

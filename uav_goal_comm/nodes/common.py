@@ -31,6 +31,7 @@ from . import accounting
 from . import cdr
 from . import messages
 from . import protocol
+from . import resume
 
 #: exit code of a node that could not start (bad parameter, params file, checkpoint, ...)
 EXIT_STARTUP = 2
@@ -97,6 +98,8 @@ class SimNode(Node):
         self.reason = ''
         self.accounting: dict[str, dict[str, int]] = {}
         self.sent_counts: dict[str, int] = {}  # publisher topic key -> messages sent
+        #: a resumed node's lock-step inputs that came before it knew the resume point
+        self._held: list | None = []
         self._publishers_by_key = {}
         self._subscriptions_by_key = {}
         scenario_file = self.param('scenario_file', '', 'scenario YAML merged over the '
@@ -125,6 +128,12 @@ class SimNode(Node):
             'itself, one per participant as it is matched, so an observer that stops after '
             f'one message would leave the others waiting; during the run it is a heartbeat '
             f'every {HEARTBEAT_PERIOD_S} s, which a late observer still sees', low=0, high=15,
+            read_only=True)
+        self.resume = self.param(
+            'resume', False, 'start where an interrupted run of the same output_dir left off '
+            '(run_all.sh sets it when it restarts the graph): the clock resumes at the first '
+            'episode its ttis.jsonl does not hold completely and announces that TTI, every '
+            'participant rebuilds its state for it (streams skipped, records reloaded)',
             read_only=True)
         self.liveness_timeout_s = self.param(
             'liveness_timeout_s', 3.0, 'during a run, a node silent for this long (wall time) '
@@ -195,10 +204,25 @@ class SimNode(Node):
                      raw: bool = False):
         """``raw``: the callback gets the serialized bytes (see cdr.py)."""
         self.accounting[key] = {'accepted': 0, 'rejected': 0}
-        sub = self.create_subscription(msg_type, protocol.TOPICS[key].name, callback, qos,
+        sub = self.create_subscription(msg_type, protocol.TOPICS[key].name,
+                                       self._held_until_positioned(key, callback), qos,
                                        raw=raw)
         self._subscriptions_by_key[key] = sub
         return sub
+
+    def _held_until_positioned(self, key: str, callback):
+        """``callback``, or for a resumed node's lock-step input a stand-in that keeps what
+        arrives until the clock has said where the run resumes (see Participant.position):
+        a peer that heard 'running' first may already send the first resumed TTI."""
+        if not self.resume or key not in resume.PER_TTI_TOPICS:
+            return callback
+
+        def held(msg):
+            if self._held is None:
+                callback(msg)
+            else:
+                self._held.append((callback, msg))
+        return held
 
     def unmatched(self) -> list[str]:
         """Endpoints of this node that have not yet matched every peer of the protocol."""
@@ -424,6 +448,7 @@ class Participant(SimNode):
                 total = int(values['ttis'])
                 clock_identity = (values['namespace'], values['node'])
                 tolerated = tuple(t for t in values.get('tolerated', '').split(',') if t)
+                first = self._resume_point(values, total)
             except (KeyError, ValueError) as exc:
                 self.reject('status', f'running status without a valid ttis value: {exc}')
                 return
@@ -434,6 +459,8 @@ class Participant(SimNode):
             self.tolerated_publishers = tolerated
             self._clock_heard_s = time.monotonic()
             self.mark_run_start()
+            if not self.position(first):
+                return
             self.on_start()
             if self.progress_k == total:  # (its inputs came before the status)
                 self._done()
@@ -479,6 +506,49 @@ class Participant(SimNode):
 
     def on_start(self) -> None:
         """Hook: the clock announced the start of the run."""
+
+    # resuming -------------------------------------------------------------------------
+
+    def _resume_point(self, values: dict, total: int) -> int:
+        """The TTI the 'running' status starts the run at (``first_tti``, 0 if absent);
+        ValueError unless it is an episode start inside the run."""
+        first = int(values.get('first_tti', '0'))
+        if not 0 <= first < total or first % self.tti_clock.episode_ttis:
+            raise ValueError(f'first_tti {first} is not an episode start in 0..{total - 1}')
+        return first
+
+    def position(self, first_tti: int) -> bool:
+        """Take the run up at ``first_tti`` (0, or where the clock resumes it): the ledger
+        as an uninterrupted run has it there, the node's own state (``on_position``), then
+        the inputs kept until now. False if this node cannot (the run is then over for it)."""
+        if first_tti and not self.resume:
+            self.finish(EXIT_ABORTED, f'the clock resumes the run at TTI {first_tti}, but this '
+                        'node was started for a new run (parameter resume is false)')
+            return False
+        sent, accepted = resume.ledger_at(first_tti, self.tti_clock.episode_ttis,
+                                          self.sent_counts, self.accounting)
+        for key, n in sent.items():
+            self.sent_counts[key] += n
+        for key, n in accepted.items():
+            self.accounting[key]['accepted'] += n
+        self.progress_k = first_tti
+        if first_tti:
+            self.get_logger().info(f'resuming at TTI {first_tti} (episode '
+                                   f'{first_tti // self.tti_clock.episode_ttis})')
+        try:
+            self.on_position(first_tti)
+        except resume.ResumeError as exc:
+            self.finish(EXIT_ABORTED, f'cannot resume at TTI {first_tti}: {exc}')
+            return False
+        held, self._held = self._held or [], None
+        for callback, msg in held:
+            callback(msg)
+        return True
+
+    def on_position(self, first_tti: int) -> None:
+        """Hook: put this node's state at the start of TTI ``first_tti`` (an episode start;
+        0 for a new run, whose state the constructor built). Raise ResumeError if the
+        durable state needed is not there."""
 
 
 def log_startup_error(role: str, exc: Exception) -> None:

@@ -6,6 +6,7 @@ differs (one executor runs every callback).
 
 from __future__ import annotations
 
+import json
 import time
 from typing import NamedTuple
 
@@ -30,6 +31,14 @@ class InProcessRun(NamedTuple):
     summary: dict | None    #: the metrics summary
     wall_s: float           #: wall time from the first TTI to the last (sim_clock)
     nodes: dict             #: role -> node (destroyed; for their counters)
+
+
+def _records(metrics) -> list[dict]:
+    """The metrics node's records: in memory, or (with output_dir) its ttis.jsonl."""
+    if metrics.output_dir is None:
+        return metrics.records
+    text = (metrics.output_dir / 'ttis.jsonl').read_text(encoding='utf-8')
+    return [json.loads(line) for line in text.splitlines()]
 
 
 def run_in_process(common: dict, per_role: dict | None = None, domain_id: int = 0,
@@ -70,7 +79,7 @@ def run_in_process(common: dict, per_role: dict | None = None, domain_id: int = 
         wall = ((clock.finished_wall_s or time.monotonic()) - clock.started_wall_s
                 if clock.started_wall_s else float('nan'))
         metrics = nodes['metrics']
-        return InProcessRun({r: n.exit_code for r, n in nodes.items()}, metrics.records,
+        return InProcessRun({r: n.exit_code for r, n in nodes.items()}, _records(metrics),
                             metrics.summary, wall, nodes)
     finally:
         for node in list(nodes.values()) + extra:

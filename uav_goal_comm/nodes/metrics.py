@@ -12,6 +12,7 @@ TTI to ``ttis.jsonl`` and, when the run finishes, ``summary.json``.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 import time
 
@@ -29,6 +30,7 @@ from . import accounting
 from . import cdr
 from . import messages
 from . import protocol
+from . import resume
 from .common import EXIT_ABORTED
 from .common import Participant
 from .common import run_node
@@ -61,14 +63,24 @@ class MetricsNode(Participant):
         self.N = self.scenario.timing.episode_ttis
         self.output_dir = Path(output_dir) if output_dir else None
         self._ttis_file = None
+        self._recorded = None  # resume: (records, their ends in bytes) of the episode record
+        if self.resume and self.output_dir is None:
+            raise StartupError('resume needs output_dir (the ttis.jsonl to resume from)')
         if self.output_dir is not None:
             try:
                 self.output_dir.mkdir(parents=True, exist_ok=True)
                 # a summary.json of an earlier run must not pass for this run's
                 (self.output_dir / 'summary.json').unlink(missing_ok=True)
-                # line-buffered: a killed node leaves every TTI it closed on disk
-                self._ttis_file = open(self.output_dir / 'ttis.jsonl', 'w', encoding='utf-8',
+                if self.resume:  # read now, before the run: it can take seconds
+                    self._recorded = resume.load_records(self.output_dir / 'ttis.jsonl',
+                                                         self.N)
+                # line-buffered: a killed node leaves every TTI it closed on disk (resume:
+                # append; on_position truncates the file to the records it keeps)
+                self._ttis_file = open(self.output_dir / 'ttis.jsonl',
+                                       'a' if self.resume else 'w', encoding='utf-8',
                                        buffering=1)
+            except resume.ResumeError as exc:
+                raise StartupError(f'cannot resume: {exc}') from None
             except OSError as exc:
                 raise StartupError(f'cannot write to output_dir {output_dir!r}: {exc}') from None
         self.tti_pub = self.publisher('metrics_tti', DiagnosticArray)
@@ -85,8 +97,11 @@ class MetricsNode(Participant):
         slots = ('uav_subsamples', 'target_subsamples', 'channel_ack')
         self.inbox = protocol.Inbox(slots, {s: protocol.TARGET_LEAD_TTIS for s in slots})
         self._expect(0)
-        #: every TTI's record (what ttis.jsonl holds), for tests and the summary
+        #: every TTI's record (what ttis.jsonl holds), kept in memory only without
+        #: output_dir (in-process runs): with it the file is the record, and a long run's
+        #: memory stays flat (~3 kB per TTI otherwise)
         self.records: list[dict] = []
+        self.ttis_closed = 0
         self.episode_success: list[np.ndarray] = []  # (M,) per finished episode
         self._episode_distances = np.empty((self.N, self.L))
         self._reward_sum = 0.0
@@ -94,6 +109,33 @@ class MetricsNode(Participant):
         self._transmissions = 0
         self._decoded = 0
         self.summary: dict | None = None
+
+    def on_position(self, first_tti: int) -> None:
+        """Resume: take the records before ``first_tti`` back from ttis.jsonl (the sums
+        rebuilt from them in the same order, so bit for bit), drop the rest of the file."""
+        if self._recorded is None:
+            return  # a new run (first_tti 0)
+        records, ends = self._recorded
+        self._recorded = None
+        if first_tti > len(records):
+            raise resume.ResumeError(f'ttis.jsonl holds {len(records)} records of whole '
+                                     f'episodes, fewer than the {first_tti} before TTI '
+                                     f'{first_tti}')
+        for record in records[:first_tti]:
+            self._replay(record)
+        self._ttis_file.truncate(ends[first_tti - 1] if first_tti else 0)
+        self._expect(first_tti)
+
+    def _replay(self, record: dict) -> None:
+        """``_close`` of a recorded TTI: the sums only (nothing published or written)."""
+        n = record['tti']
+        self._episode_distances[n] = record['distance_m']
+        self._reward_sum += record['reward']
+        self._transmissions += record['transmissions']
+        self._decoded += int(record['decoded'])
+        self.ttis_closed += 1
+        if n == self.N - 1:
+            self._end_episode()
 
     def _expect(self, k: int) -> None:
         for slot in self.inbox.slots:
@@ -162,18 +204,25 @@ class MetricsNode(Participant):
             'decode_time_s': ack['decode_time_s'] if ack['decoded'] else None,
             'transmissions': ack['transmissions'], 'k_max': ack['k_max'], 'ack': ack['ack'],
         }
-        self.records.append(record)
+        self.ttis_closed += 1
         if self._ttis_file is not None:
             self._ttis_file.write(json.dumps(record) + '\n')
+        else:
+            self.records.append(record)
         if n == self.N - 1:
             self._close_episode(episode, ns)
         self._expect(k + 1)
 
-    def _close_episode(self, episode: int, ns: int) -> None:
+    def _end_episode(self) -> np.ndarray:
+        """The episode's success per d_th into the running sums; returns it."""
         success = success_probability(self._episode_distances[None], self.thresholds_m)[0]
         self.episode_success.append(success)
         self._episode_rewards.append(self._reward_sum / self.N)
         self._reward_sum = 0.0
+        return success
+
+    def _close_episode(self, episode: int, ns: int) -> None:
+        success = self._end_episode()
         running = np.mean(self.episode_success, axis=0)
         values = {f'success_d{t:g}m': protocol.float_text(s)
                   for t, s in zip(self.thresholds_m, success)}
@@ -183,11 +232,13 @@ class MetricsNode(Participant):
         self.episode_pub.publish(messages.diagnostic_array(
             ns, 'episode', f'episode {episode} finished', {'episode': episode} | values))
         if self._ttis_file is not None:
+            # the episode record a resumed run starts from: on disk before the next episode
             self._ttis_file.flush()
+            os.fsync(self._ttis_file.fileno())
 
     def result(self) -> EvaluationResult:
         episodes = len(self.episode_success)
-        ttis = max(len(self.records), 1)
+        ttis = max(self.ttis_closed, 1)
         return EvaluationResult(
             policy=self.run_label or 'ros', thresholds_m=self.thresholds_m, episodes=episodes,
             seed=self.scenario.seed,
@@ -226,7 +277,7 @@ class MetricsNode(Participant):
         base = self.result().as_dict() if self.episode_success else {
             'policy': self.run_label or 'ros', 'episodes': 0, 'seed': self.scenario.seed}
         self.summary = base | {
-            'ttis': len(self.records), 'complete': exit_code == 0, 'failed': bool(failure),
+            'ttis': self.ttis_closed, 'complete': exit_code == 0, 'failed': bool(failure),
             'failure': failure, 'messages_lost': audit['lost'],
             'rejected_messages': audit['rejected'], 'accounting': ledgers, 'audit': audit,
             'scenario': self.scenario.to_dict(), 'scenario_fingerprint': self.fingerprint}

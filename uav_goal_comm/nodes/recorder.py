@@ -5,9 +5,10 @@ It is an observer, off the lock-step path: no participant waits for it, it publi
 nothing, and it takes the serialized CDR bytes (``raw=True``) without deserializing them.
 The topics are those of ``protocol.TOPICS`` (plus any ``extra_topics``), under the node's
 namespace. run_all.sh starts it before the simulation. Once ``sim/status`` says the run
-finished or aborted, it goes on until no message has come for ``quiet_s`` wall seconds (it
-may lag behind the graph on a loaded machine: its queue is drained first), then closes the
-bag, writes ``metadata.yaml`` and exits; SIGINT / SIGTERM do the same at once.
+finished or aborted (unless ``stop_after_abort`` is false: run_all.sh --respawn may resume
+it), it goes on until no message has come for ``quiet_s`` wall seconds (it may lag behind the
+graph on a loaded machine: its queue is drained first), then closes the bag, writes
+``metadata.yaml`` and exits; SIGINT / SIGTERM do the same at once.
 """
 
 from __future__ import annotations
@@ -58,6 +59,9 @@ class Recorder(Node):
         bag_dir = self.declare_parameter('bag_dir', '').value
         extra = self.declare_parameter('extra_topics', ['']).value
         self.quiet_s = self.declare_parameter('quiet_s', 1.0).value
+        #: false under run_all.sh --respawn: an aborted run may be resumed (the bag then goes
+        #: on; run_all.sh stops the recorder if the run is not resumed)
+        self.stop_after_abort = self.declare_parameter('stop_after_abort', True).value
         if not bag_dir:
             raise BagError('parameter bag_dir is empty: where should the bag go?')
         topics = {t.name: t.type_name for t in protocol.TOPICS.values()}
@@ -93,7 +97,8 @@ class Recorder(Node):
         self._last_message_s = time.monotonic()
         if topic == self._status_topic:
             status = deserialize_message(data, DiagnosticArray).status
-            if status and status[0].message.startswith(('finished', 'aborted')):
+            ends = ('finished', 'aborted') if self.stop_after_abort else ('finished',)
+            if status and status[0].message.startswith(ends):
                 self.run_over = True
         if topic not in self._qos_known:  # the publishers' offered QoS, while they exist
             self._qos_known.add(topic)

@@ -27,10 +27,12 @@ from std_msgs.msg import Header
 
 from . import messages
 from . import protocol
+from . import resume
 from .common import EXIT_ABORTED
 from .common import HEARTBEAT_PERIOD_S
 from .common import run_node
 from .common import SimNode
+from .common import StartupError
 from .common import steady_clock
 from .common import WATCHDOG_PERIOD_S
 
@@ -55,6 +57,7 @@ class SimClockNode(SimNode):
             "publish on the guarded topics beside the announced nodes (a test's fuzzer); any "
             'other extra publisher refuses or aborts the run'))
         self.total_ttis = self.episodes * self.scenario.timing.episode_ttis
+        self.first_tti = self._resume_point()
         self.clock_pub = self.create_publisher(Clock, protocol.TOPICS['clock'].name,
                                                messages.CLOCK_QOS)
         self.status_pub = self.publisher('status', DiagnosticArray)
@@ -77,6 +80,23 @@ class SimClockNode(SimNode):
         self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog, clock=steady_clock())
 
     # start ----------------------------------------------------------------------------
+
+    def _resume_point(self) -> int:
+        """The TTI the run starts at: 0, or (parameter resume) the first episode the episode
+        record (output_dir/ttis.jsonl) does not hold completely."""
+        if not self.resume:
+            return 0
+        if self.output_dir is None:
+            raise StartupError('resume needs output_dir (the ttis.jsonl to resume from)')
+        try:
+            first = resume.resume_tti(self.output_dir / 'ttis.jsonl',
+                                      self.scenario.timing.episode_ttis, self.episodes)
+        except resume.ResumeError as exc:
+            raise StartupError(f'cannot resume: {exc}') from None
+        self.get_logger().info(f'resuming the run at TTI {first} (episode '
+                               f'{first // self.scenario.timing.episode_ttis}): the records '
+                               'before it are kept, the episode that was cut is run again')
+        return first
 
     def _on_ready(self, msg: Header) -> None:
         try:
@@ -124,15 +144,15 @@ class SimClockNode(SimNode):
         self.get_logger().info(f'all participants matched; running {self.episodes} episodes '
                                f'x {self.scenario.timing.episode_ttis} TTIs')
         self.last_heard = {role: self.started_wall_s for role in protocol.PARTICIPANTS}
-        self.progress = {role: 0 for role in protocol.PARTICIPANTS}
-        self.k = 0
+        self.progress = {role: self.first_tti for role in protocol.PARTICIPANTS}
+        self.k = self.first_tti
         self._progress_s = self._pulse_s = self.started_wall_s
-        self.clock_pub.publish(Clock(clock=messages.stamp(0)))
+        self.clock_pub.publish(Clock(clock=messages.stamp(self.tti_clock.stamp_ns(self.k))))
         # with the clock's identity (and the tolerated node names): a participant accepts
         # 'finished' only when sim/status has no other publisher
         self.status_pub.publish(self._status('running', {
             'ttis': self.total_ttis, 'node': self.get_name(), 'namespace': self.get_namespace(),
-            'tolerated': ','.join(self.tolerated)}))
+            'tolerated': ','.join(self.tolerated), 'first_tti': self.first_tti}))
 
     # the end ---------------------------------------------------------------------------
 

@@ -42,6 +42,13 @@ class TargetNode(Participant):
         self.k = 0  # the next TTI to fly
         self.lead_ttis = protocol.TARGET_LEAD_TTIS
 
+    def on_position(self, first_tti: int) -> None:
+        # the stream as it is after the episodes before first_tti (an episode start)
+        self.target.skip_episodes(first_tti // self.tti_clock.episode_ttis,
+                                  self.tti_clock.episode_ttis)
+        self.k = first_tti
+        self.inbox.expect('metrics_tti', first_tti)
+
     def on_start(self) -> None:
         self._go_ahead()
 

@@ -41,7 +41,7 @@ class UavNode(Participant):
         self.inbox = protocol.Inbox(('channel_command',))  # nothing expected before the start
 
     def on_start(self) -> None:
-        self._begin(0)
+        self._begin(self.progress_k)  # 0, or the episode start the run resumes at
 
     def _begin(self, k: int) -> None:
         """TTI k starts: reset at an episode's first TTI, expect its command, say where."""

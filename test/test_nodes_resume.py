@@ -1,0 +1,92 @@
+"""The ROS-free parts of respawn and resume: the episode record, the ledger at a resume point,
+the supervisor's verdict on an exit."""
+
+import json
+import signal
+
+import pytest
+
+from uav_goal_comm.nodes import accounting
+from uav_goal_comm.nodes import resume
+from uav_goal_comm.nodes import supervisor
+
+N = 3
+
+
+def _write(path, records, tail=''):
+    path.write_text(''.join(json.dumps(r) + '\n' for r in records) + tail, encoding='utf-8')
+
+
+def _records(ttis):
+    return [{'episode': i // N, 'tti': i % N, 'reward': i * 0.1} for i in range(ttis)]
+
+
+def test_the_episode_record_counts_whole_episodes_only(tmp_path):
+    path = tmp_path / 'ttis.jsonl'
+    assert resume.recorded_episodes(path, N) == 0  # no file yet: a fresh start
+    _write(path, _records(7), tail='{"episode": 2, "tt')  # a line cut by the kill
+    assert resume.recorded_episodes(path, N) == 2
+    assert resume.resume_tti(path, N, episodes=10) == 6
+    assert resume.resume_tti(path, N, episodes=2) == 3  # all there: the last one again
+    records, ends = resume.load_records(path, N)
+    assert records == _records(6)
+    text = path.read_bytes()
+    assert text[:ends[-1]] == ''.join(json.dumps(r) + '\n' for r in _records(6)).encode()
+    assert ends[2] == len(''.join(json.dumps(r) + '\n' for r in _records(3)).encode())
+
+
+def test_a_record_that_is_not_the_expected_one_is_refused_by_name(tmp_path):
+    path = tmp_path / 'ttis.jsonl'
+    bad = _records(6)
+    bad[5] = {'episode': 1, 'tti': 1}
+    _write(path, bad)
+    with pytest.raises(resume.ResumeError, match='line 6 is episode 1 TTI 1, expected episode '
+                       '1 TTI 2'):
+        resume.recorded_episodes(path, N)
+    path.write_text('not json\n' * 3, encoding='utf-8')
+    with pytest.raises(resume.ResumeError, match='line 1 is not a TTI record'):
+        resume.load_records(path, N)
+
+
+def test_the_ledger_at_a_resume_point_counts_one_message_per_tti_or_per_episode():
+    sent, accepted = resume.ledger_at(40, 20, ['uav_pose', 'uav_subsamples', 'ready', 'done',
+                                               'metrics_episode'],
+                                      ['channel_command', 'status', 'clock'])
+    assert sent == {'uav_pose': 40, 'uav_subsamples': 40, 'ready': 0, 'done': 0,
+                    'metrics_episode': 2}
+    assert accepted == {'channel_command': 40, 'status': 0, 'clock': 0}
+    assert set(resume.PER_TTI_TOPICS) == set(accounting.AUDITED) - {'done'}
+
+
+def test_comparable_summary_drops_only_the_wall_paced_counts_and_the_restarts():
+    summary = {'ttis': 6, 'restarts': [{'restart': 1}], 'accounting': {'uav': {
+        'sent': {'ready': 17, 'uav_pose': 6}, 'received': {'status': {'accepted': 2},
+                                                            'channel_command': {'accepted': 6}}}}}
+    assert resume.comparable_summary(summary) == {'ttis': 6, 'accounting': {'uav': {
+        'sent': {'uav_pose': 6}, 'received': {'channel_command': {'accepted': 6}}}}}
+
+
+def test_the_supervisor_respawns_after_a_death_not_after_a_verdict():
+    assert supervisor.death_cause(-signal.SIGKILL) == 'killed by SIGKILL (exit code 137)'
+    assert supervisor.death_cause(-signal.SIGSEGV) == 'killed by SIGSEGV (exit code 139)'
+    assert supervisor.death_cause(3) == 'exited with code 3'
+    for verdict in (0, 1, 2, 130):  # finished, aborted, bad start, interrupted
+        assert supervisor.death_cause(verdict) is None
+
+
+def test_the_supervisor_reads_who_the_clock_declared_dead():
+    line = ("[ERROR] [1765.2] [sim_clock]: aborted: participant(s) silent for more than "
+            "liveness_timeout_s = 3.0 s during TTI 812 (killed or hung?): ['uav (/uav)', "
+            "'metrics (/metrics)']")
+    assert supervisor.silent_roles(line) == ['uav', 'metrics']
+    line = ("aborted: participant(s) disappeared during TTI 40: ['bs_agent (/bs_agent)']")
+    assert supervisor.silent_roles(line) == ['bs_agent']
+    assert supervisor.silent_roles('aborted: intruder(s) during TTI 3: ...') == []
+
+
+def test_the_supervisor_refuses_a_negative_restart_limit(tmp_path):
+    with pytest.raises(ValueError, match='max_restarts'):
+        supervisor.Supervisor(tmp_path, tmp_path, ['uav'], [], max_restarts=-1)
+    with pytest.raises(SystemExit):
+        supervisor.main(['--output-dir', str(tmp_path), '--bin-dir', str(tmp_path),
+                         '--nodes', 'uav,ghost'])

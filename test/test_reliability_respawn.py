@@ -1,0 +1,238 @@
+"""Respawn and resume (run_all.sh, real processes, real DDS): a node killed (SIGKILL) or
+stopped (SIGSTOP past liveness_timeout_s) mid-run is noticed, the graph restarts at the last
+whole episode, and the run ends with exit 0 and the records of a clean run, byte for byte;
+once the respawns are spent the run fails as before."""
+
+import json
+import os
+from pathlib import Path
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from uav_goal_comm.core.config import load_scenario
+from uav_goal_comm.core.policies import PController
+from uav_goal_comm.nodes import protocol
+from uav_goal_comm.nodes.reference import first_difference
+from uav_goal_comm.nodes.reference import reference_records
+from uav_goal_comm.nodes.resume import comparable_summary
+
+ROOT = Path(__file__).resolve().parents[1]
+EPISODE_TTIS = 50
+EPISODES = 24
+OVERRIDES = [f'timing.episode_ttis={EPISODE_TTIS}']
+ROLES = (protocol.CLOCK,) + protocol.PARTICIPANTS
+#: the bound on noticing a SIGKILL (the supervisor polls waitpid every 0.02 s)
+DETECTION_S = 1.5
+NOTICED = re.compile(r'run_all: (\w+) \(pid (\d+)\) (.*?); noticed at ([0-9.]+) \(unix s\)')
+
+
+def _start(out, domain_id, *extra):
+    cmd = ['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'), '--domain-id', str(domain_id),
+           '--output-dir', str(out), '--episodes', str(EPISODES), '--timeout', '240',
+           '--no-plot'] + [a for o in OVERRIDES for a in ('--set', o)] + list(extra)
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def _records_count(out):
+    try:
+        with open(out / 'ttis.jsonl', 'rb') as f:
+            return f.read().count(b'\n')
+    except FileNotFoundError:
+        return 0
+
+
+def _pids(out):
+    """role -> pid of its latest process (the supervisor appends one line per start)."""
+    pids = {}
+    for line in (out / 'pids').read_text().splitlines():
+        role, pid = line.split()
+        pids[role] = int(pid)
+    return pids
+
+
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def _wait_for(out, proc, ttis, deadline_s=120.0):
+    deadline = time.monotonic() + deadline_s
+    while _records_count(out) < ttis:
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, f'the run did not reach TTI {ttis}'
+        time.sleep(0.02)
+
+
+def _finish(proc, timeout_s=240):
+    try:
+        stdout, stderr = proc.communicate(timeout=timeout_s)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return stdout, stderr
+
+
+def _kill_at(out, proc, kills, sig=signal.SIGKILL):
+    """Send ``sig`` to each (role, TTI) of ``kills`` once the records reach that TTI (and
+    the latest process of the role is a new one); returns [(role, pid, unix time)]."""
+    sent = []
+    for role, tti in kills:
+        _wait_for(out, proc, tti)
+        pid = _pids(out)[role]
+        while any(pid == p for _, p, _ in sent):  # the graph is still being restarted
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.05)
+            pid = _pids(out)[role]
+        _wait_for(out, proc, tti)
+        os.kill(pid, sig)
+        sent.append((role, pid, time.time()))
+    return sent
+
+
+def _check_same_as_clean(out, clean):
+    assert (out / 'ttis.jsonl').read_bytes() == (clean / 'ttis.jsonl').read_bytes()
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['complete'] and not summary['failed'] and summary['messages_lost'] == 0
+    assert comparable_summary(summary) == comparable_summary(
+        json.loads((clean / 'summary.json').read_text()))
+    return summary
+
+
+def _noticed(stderr):
+    return [(m.group(1), int(m.group(2)), m.group(3), float(m.group(4)))
+            for m in NOTICED.finditer(stderr)]
+
+
+@pytest.fixture(scope='module')
+def clean_run(tmp_path_factory):
+    """One uninterrupted run, the reference of every test here (it equals the core env)."""
+    out = tmp_path_factory.mktemp('clean') / 'run'
+    proc = _start(out, 1 + (os.getpid() * 37 + 157) % 200, '--no-record')
+    stdout, stderr = _finish(proc)
+    assert proc.returncode == 0, stdout + stderr
+    scenario = load_scenario(None, OVERRIDES)
+    records = [json.loads(line) for line in (out / 'ttis.jsonl').read_text().splitlines()]
+    reference = reference_records(scenario, PController(scenario), EPISODES)
+    assert first_difference(records, reference) is None
+    assert json.loads((out / 'summary.json').read_text())['restarts'] == []
+    return out
+
+
+@pytest.mark.parametrize('role', ROLES)
+def test_sigkill_of_any_node_at_a_random_tti_resumes_with_identical_records(
+        tmp_path, ros_domain_id, clean_run, role):
+    rng = np.random.default_rng(ROLES.index(role))
+    tti = int(rng.integers(EPISODE_TTIS // 2, EPISODES * EPISODE_TTIS // 2))
+    out = tmp_path / 'run'
+    proc = _start(out, ros_domain_id, '--no-record')
+    (_, pid, killed_at), = _kill_at(out, proc, [(role, tti)])
+    stdout, stderr = _finish(proc)
+    assert proc.returncode == 0, stdout + stderr
+    noticed = _noticed(stderr)
+    assert [(r, p) for r, p, _, _ in noticed] == [(role, pid)], stderr
+    assert 'killed by SIGKILL' in noticed[0][2]
+    latency_s = noticed[0][3] - killed_at
+    assert latency_s < DETECTION_S, f'SIGKILL of {role} noticed after {latency_s:.3f} s'
+    assert not _alive(pid)
+    summary = _check_same_as_clean(out, clean_run)
+    (restart,) = summary['restarts']
+    assert restart['roles'] == [role] and restart['pid'] == pid
+    # resumed at an episode start, no later than the episode the kill cut
+    assert restart['resumed_at_tti'] % EPISODE_TTIS == 0
+    assert restart['resumed_at_tti'] <= _resumed_bound(tti)
+    assert [r for r, p in _pids(out).items() if _alive(p)] == []
+
+
+def _resumed_bound(tti):
+    # the records may have run ahead of the poll that triggered the kill by a few episodes
+    return (tti // EPISODE_TTIS + 4) * EPISODE_TTIS
+
+
+def _burners(count=2):
+    return [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(count)]
+
+
+def test_several_kills_in_one_run_with_both_cores_busy(tmp_path, ros_domain_id, clean_run):
+    """Three SIGKILLs of random roles at random TTIs (seeded) while two CPU burners run: each
+    noticed within DETECTION_S, no other restart (no false alarm), identical records."""
+    rng = np.random.default_rng(11)
+    ttis = sorted(int(t) for t in rng.choice(np.arange(60, EPISODES * EPISODE_TTIS - 200,
+                                                       EPISODE_TTIS * 2), 3, replace=False))
+    roles = [ROLES[i] for i in rng.integers(0, len(ROLES), 3)]
+    burners = _burners()
+    try:
+        out = tmp_path / 'run'
+        proc = _start(out, ros_domain_id, '--no-record', '--max-restarts', '3')
+        sent = _kill_at(out, proc, list(zip(roles, ttis)))
+        stdout, stderr = _finish(proc)
+    finally:
+        for b in burners:
+            b.kill()
+            b.wait()
+    assert proc.returncode == 0, stdout + stderr
+    noticed = _noticed(stderr)
+    assert [(r, p) for r, p, _, _ in noticed] == [(r, p) for r, p, _ in sent], stderr
+    for (role, _, killed_at), (_, _, _, noticed_at) in zip(sent, noticed):
+        assert noticed_at - killed_at < DETECTION_S, (role, noticed_at - killed_at)
+    summary = _check_same_as_clean(out, clean_run)
+    assert [r['roles'] for r in summary['restarts']] == [[r] for r in roles]
+
+
+def test_no_false_alarm_with_both_cores_busy(tmp_path, ros_domain_id, clean_run):
+    burners = _burners()
+    try:
+        out = tmp_path / 'run'
+        proc = _start(out, ros_domain_id, '--no-record')
+        stdout, stderr = _finish(proc)
+    finally:
+        for b in burners:
+            b.kill()
+            b.wait()
+    assert proc.returncode == 0, stdout + stderr
+    assert _noticed(stderr) == []
+    assert _check_same_as_clean(out, clean_run)['restarts'] == []
+
+
+def test_sigstop_past_the_liveness_timeout_is_killed_and_resumed(tmp_path, ros_domain_id,
+                                                                clean_run):
+    """SIGSTOP of the uav for liveness_timeout_s (3 s) + 2 s, then SIGCONT: the clock declares
+    it dead, the supervisor kills the stopped process and resumes; the recorder (on here, as
+    by default) keeps recording across the resume."""
+    out = tmp_path / 'run'
+    proc = _start(out, ros_domain_id)
+    (_, pid, _), = _kill_at(out, proc, [('uav', 300)], signal.SIGSTOP)
+    time.sleep(5.0)
+    try:
+        os.kill(pid, signal.SIGCONT)
+    except ProcessLookupError:
+        pass  # already killed by the supervisor
+    stdout, stderr = _finish(proc)
+    assert proc.returncode == 0, stdout + stderr
+    assert not _alive(pid)
+    summary = _check_same_as_clean(out, clean_run)
+    (restart,) = summary['restarts']
+    assert restart['roles'] == ['uav'] and 'stopped' in restart['cause'], restart
+    assert (out / 'bag' / 'metadata.yaml').exists()
+
+
+def test_the_run_fails_once_the_respawns_are_spent(tmp_path, ros_domain_id):
+    out = tmp_path / 'run'
+    proc = _start(out, ros_domain_id, '--no-record', '--max-restarts', '1')
+    _kill_at(out, proc, [('channel', 100), ('channel', 400)])
+    stdout, stderr = _finish(proc)
+    assert proc.returncode == 1, stdout + stderr
+    assert 'respawn limit reached: channel restarted 1 times' in stderr
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['complete'] is False and summary['failed'] is True
+    assert len(summary['restarts']) == 1
+    assert [r for r, p in _pids(out).items() if _alive(p)] == []

@@ -1,0 +1,345 @@
+"""Supervise the node processes of a run: start them, notice a death at once, and respawn the
+graph so that the run resumes at its last whole episode (run_all.sh runs this; no rclpy).
+
+    python -m uav_goal_comm.nodes.supervisor --output-dir DIR --bin-dir DIR --nodes a,b,...
+        [--max-restarts N] [--no-respawn] [--grace S] -- --ros-args ...
+
+Each node is a child process of this one, so its death is seen by waitpid (polled every
+``POLL_S``), whatever killed it, with no timeout to tune and no false alarm under load. A
+node that dies (killed by a signal, or an exit code that is none of the protocol's own
+verdicts), or is stopped or hung while the clock declares it dead (the clock's liveness
+timeout: SIGSTOP), makes the supervisor respawn *every* node of the graph with the same
+arguments plus ``resume:=true``: the clock resumes at the first episode the episode record
+(ttis.jsonl) does not hold completely and every node rebuilds its state for that TTI
+(nodes/resume.py). All of them, not the dead one alone: the survivors' DDS participants keep a
+SIGKILLed process's endpoints for their lease (~20 s), so beside the restarted node they would
+see a second endpoint under its name (an intruder) and count its dead readers as matched (the
+first messages to the new one could be lost); fresh processes see a fresh graph. The old
+processes are killed and reaped before the new ones start: never two live copies of a role.
+
+Each role may be the cause of ``--max-restarts`` restarts; one more death fails the run as
+before (``--no-respawn``: at the first): the others get ``--grace`` s to stop on their own
+(the clock names the dead node, metrics or the clock writes the partial summary), then they
+are stopped. A run the protocol itself ended (exit 0 finished, 1 aborted with every node
+alive -- an intruder, a stall --, 2 a bad start, 130 a signal to a node) is not respawned.
+The restarts are added to summary.json as ``restarts``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import json
+from pathlib import Path
+import re
+import signal
+import subprocess
+import sys
+import time
+
+from . import protocol
+
+#: how often the children are polled (waitpid), wall s: the bound on noticing a death
+POLL_S = 0.02
+#: wall s to wait for the clock to log why it aborted, when a participant exits 1 first (the
+#: clock names a node gone from the graph within 0.5 s, a silent one after liveness_timeout_s)
+ABORT_LINE_WAIT_S = 5.0
+#: wall s nodes get to stop after SIGINT before SIGKILL (as run_all.sh's cleanup)
+STOP_S = 5.0
+#: exit codes that are the protocol's verdicts (common.py), not a death
+EXIT_FINISHED, EXIT_ABORTED, EXIT_STARTUP, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: SIGKILL it if the supervisor dies (even by SIGKILL), so no
+    node outlives the run's supervision."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
+
+
+def exit_code_text(code: int) -> int:
+    """A Popen return code as a shell shows it (killed by signal s: 128 + s)."""
+    return 128 - code if code < 0 else code
+
+
+def death_cause(code: int) -> str | None:
+    """Why an exit is a death to respawn after ('' never), or None: one of the protocol's
+    verdicts, which a restart would not change (see the module docstring)."""
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f'signal {-code}'
+        return f'killed by {name} (exit code {exit_code_text(code)})'
+    if code in (EXIT_FINISHED, EXIT_ABORTED, EXIT_STARTUP, EXIT_INTERRUPTED):
+        return None
+    return f'exited with code {code}'
+
+
+def process_state(pid: int) -> str:
+    """The state letter of a process in /proc (R, S, T = stopped, Z, ...; '' if gone)."""
+    try:
+        stat = Path(f'/proc/{pid}/stat').read_text()
+    except OSError:
+        return ''
+    return stat[stat.rindex(')') + 2:].split(' ', 1)[0]
+
+
+#: the clock's abort lines for participants it declared dead (sim_clock.py)
+_SILENT = re.compile(r'(?:silent for more than liveness_timeout_s|disappeared) .*?: \[(.*)\]')
+#: the line the supervisor writes into a node's log before a restart's output
+RESTART_MARK = '--- run_all: restart'
+#: what Python prints when an exception ends a process (it then exits with code 1)
+TRACEBACK = 'Traceback (most recent call last)'
+
+
+def silent_roles(abort_line: str) -> list[str]:
+    """The roles the clock's abort line declares dead (silent: killed or hung; or gone from
+    the graph), [] if none."""
+    found = _SILENT.search(abort_line)
+    if not found:
+        return []
+    return [r for r in re.findall(r"'(\w+) \(", found.group(1)) if r in protocol.PARTICIPANTS]
+
+
+def last_abort_line(log: Path) -> str:
+    try:
+        lines = [x for x in log.read_text(errors='replace').splitlines() if 'aborted: ' in x]
+    except OSError:
+        return ''
+    return lines[-1] if lines else ''
+
+
+class Supervisor:
+    def __init__(self, output_dir, bin_dir, nodes, ros_args, max_restarts: int = 3,
+                 respawn: bool = True, grace_s: float = 20.0, out=sys.stderr):
+        if max_restarts < 0:
+            raise ValueError(f'max_restarts must be >= 0, got {max_restarts}')
+        self.output_dir = Path(output_dir)
+        self.bin_dir = Path(bin_dir)
+        self.nodes = tuple(nodes)
+        self.ros_args = list(ros_args)
+        self.max_restarts = max_restarts if respawn else 0
+        self.grace_s = grace_s
+        self.out = out
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.codes: dict[str, int] = {}
+        self.restarts: list[dict] = []
+        self.restarts_by_role = {role: 0 for role in self.nodes}
+        self.interrupted: str | None = None
+
+    def say(self, text: str) -> None:
+        print(f'run_all: {text}', file=self.out, flush=True)
+
+    # processes ------------------------------------------------------------------------
+
+    def start_all(self, resume: bool) -> None:
+        args = self.ros_args + (['-p', 'resume:=true'] if resume else [])
+        for role in self.nodes:
+            log_path = self.output_dir / f'{role}.log'
+            with open(log_path, 'a' if resume else 'w', encoding='utf-8') as log:
+                if resume:
+                    log.write(f'{RESTART_MARK} {len(self.restarts)}: resume ---\n')
+                    log.flush()
+                proc = subprocess.Popen([str(self.bin_dir / role)] + args, stdout=log,
+                                        stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
+            self.procs[role] = proc
+            with open(self.output_dir / 'pids', 'a', encoding='utf-8') as pids:
+                pids.write(f'{role} {proc.pid}\n')
+        self.codes = {}
+
+    def poll(self) -> list[tuple[str, int]]:
+        """(role, return code) of the children that exited since the last poll."""
+        exited = []
+        for role, proc in self.procs.items():
+            if role not in self.codes:
+                code = proc.poll()
+                if code is not None:
+                    self.codes[role] = code
+                    exited.append((role, code))
+        return exited
+
+    def alive(self) -> list[str]:
+        return [r for r, p in self.procs.items() if r not in self.codes and p.poll() is None]
+
+    def kill_all(self) -> None:
+        """SIGKILL every child still there (stopped ones too) and reap it."""
+        for role in self.alive():
+            self.procs[role].kill()
+        for role, proc in self.procs.items():
+            self.codes.setdefault(role, proc.wait())
+
+    def stop_all(self, timeout_s: float = STOP_S) -> None:
+        """SIGINT (a node's clean stop: the clock announces the abort, metrics writes its
+        partial summary), then SIGKILL after ``timeout_s``."""
+        for role in self.alive():
+            self.procs[role].send_signal(signal.SIGINT)
+        deadline = time.monotonic() + timeout_s
+        while self.alive() and time.monotonic() < deadline:
+            time.sleep(POLL_S)
+        self.kill_all()
+
+    # deaths ---------------------------------------------------------------------------
+
+    def culprits(self, role: str, code: int) -> tuple[list[str], str] | None:
+        """(the roles to blame, why) if the exit of ``role`` with ``code`` is a death to
+        respawn after, else None."""
+        cause = death_cause(code)
+        if cause is not None:
+            return [role], cause
+        if code != EXIT_ABORTED:
+            return None
+        try:  # (this start's part of the log only)
+            log = (self.output_dir / f'{role}.log').read_text(errors='replace')
+        except OSError:
+            log = ''
+        if TRACEBACK in log.rsplit(RESTART_MARK, 1)[-1]:
+            return [role], 'crashed (a Python exception, exit code 1)'
+        # the run was aborted: because one of ours is stopped, or hung, and was declared dead?
+        stopped = [r for r in self.alive() if process_state(self.procs[r].pid) in ('T', 't')]
+        if stopped:
+            return stopped, 'stopped (SIGSTOP?) past liveness_timeout_s: declared dead'
+        clock_log = self.output_dir / f'{protocol.CLOCK}.log'
+        deadline = time.monotonic() + ABORT_LINE_WAIT_S
+        while True:
+            silent = [r for r in silent_roles(last_abort_line(clock_log)) if r in self.procs]
+            if silent:
+                return silent, 'declared dead by the clock (hung, or gone from the graph)'
+            if protocol.CLOCK not in self.procs or time.monotonic() > deadline or \
+                    self.procs[protocol.CLOCK].poll() is not None:
+                return None
+            time.sleep(POLL_S)
+
+    def respawn(self, role: str, code: int, blamed: list[str], cause: str) -> None:
+        noticed = time.time()
+        pid = self.procs[role].pid
+        self.say(f'{role} (pid {pid}) {cause}; noticed at {noticed:.3f} (unix s); '
+                 f'blamed: {", ".join(blamed)}')
+        for r in blamed:
+            self.restarts_by_role[r] += 1
+        self.kill_all()
+        self.restarts.append({'restart': len(self.restarts) + 1, 'roles': blamed,
+                              'cause': cause, 'first_exit': role, 'pid': pid,
+                              'noticed_unix_s': round(noticed, 3)})
+        self.say(f'restart {len(self.restarts)}: starting {", ".join(self.nodes)} again '
+                 'to resume at the last whole episode (' + ', '.join(
+                     f'{r} {self.restarts_by_role[r]}/{self.max_restarts}' for r in blamed) +
+                 ' restarts)')
+        self.start_all(resume=True)
+
+    def fail(self, role: str, code: int, why: str = '') -> int:
+        """The run fails as it did before respawns: say so, give the others the grace
+        period to stop on their own, then stop them."""
+        log = self.output_dir / f'{role}.log'
+        self.say(f'{role} exited with code {exit_code_text(code)}{why}; last lines of '
+                 f'{log}:')
+        try:
+            tail = log.read_text(errors='replace').splitlines()[-15:]
+        except OSError:
+            tail = []
+        for line in tail:
+            print(line, file=self.out)
+        deadline = time.monotonic() + self.grace_s
+        while self.alive() and time.monotonic() < deadline and not self.interrupted:
+            time.sleep(0.1)
+        line = last_abort_line(self.output_dir / f'{protocol.CLOCK}.log')
+        if line:
+            self.say('sim_clock: ' + line.split(']: ', 1)[-1])
+        if (self.output_dir / 'summary.json').exists():
+            self.say(f'partial results (marked incomplete) in {self.output_dir}')
+        self.stop_all()
+        return 1
+
+    # the run --------------------------------------------------------------------------
+
+    def run(self) -> int:
+        self.start_all(resume=False)
+        finished = False  # a node exited 0: the run is over, nothing is respawned any more
+        try:
+            while True:
+                if self.interrupted:
+                    self.stop_all()
+                    return EXIT_INTERRUPTED
+                for role, code in self.poll():
+                    if code == 0:
+                        finished = True
+                        continue
+                    blame = None if finished else self.culprits(role, code)
+                    if blame is None:
+                        return self.fail(role, code)
+                    blamed, cause = blame
+                    spent = [r for r in blamed if self.restarts_by_role[r] >= self.max_restarts]
+                    if spent:
+                        why = (f' ({cause}); respawn limit reached: {", ".join(spent)} '
+                               f'restarted {self.max_restarts} times') if self.max_restarts \
+                            else ''
+                        return self.fail(role, code, why)
+                    self.respawn(role, code, blamed, cause)
+                    break  # a new set of processes: poll them from the start
+                else:
+                    if len(self.codes) == len(self.procs):
+                        return 0
+                time.sleep(POLL_S)
+        finally:
+            self.record_restarts()
+
+    def record_restarts(self) -> None:
+        """Add the restarts (with the TTI each resumed at, from the clock's log) to
+        summary.json, if metrics wrote one here."""
+        path = self.output_dir / 'summary.json'
+        if not path.exists():
+            return
+        try:
+            log = (self.output_dir / f'{protocol.CLOCK}.log').read_text(errors='replace')
+        except OSError:
+            log = ''
+        resumed = [int(t) for t in re.findall(r'resuming the run at TTI (\d+)', log)]
+        for record, tti in zip(self.restarts, resumed):
+            record['resumed_at_tti'] = tti
+        try:
+            summary = json.loads(path.read_text(encoding='utf-8'))
+        except (OSError, ValueError) as exc:
+            self.say(f'cannot add the restarts to {path}: {exc}')
+            return
+        summary['restarts'] = self.restarts
+        path.write_text(json.dumps(summary, indent=2) + '\n', encoding='utf-8')
+
+    def on_signal(self, signum, frame) -> None:
+        if self.interrupted is None:
+            self.interrupted = signal.Signals(signum).name
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ros_args = []
+    if '--' in argv:
+        at = argv.index('--')
+        argv, ros_args = argv[:at], argv[at + 1:]
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--output-dir', required=True)
+    parser.add_argument('--bin-dir', required=True)
+    parser.add_argument('--nodes', required=True, help='comma-separated roles, in start order')
+    parser.add_argument('--max-restarts', type=int, default=3,
+                        help='restarts each role may cause (default 3)')
+    parser.add_argument('--no-respawn', action='store_true')
+    parser.add_argument('--grace', type=float, default=20.0)
+    args = parser.parse_args(argv)
+    nodes = [n for n in args.nodes.split(',') if n]
+    unknown = [n for n in nodes if n not in (protocol.CLOCK,) + protocol.PARTICIPANTS]
+    if not nodes or unknown:
+        parser.error(f'--nodes: unknown or no roles: {unknown or args.nodes!r}')
+    if args.max_restarts < 0:
+        parser.error(f'--max-restarts must be >= 0, got {args.max_restarts}')
+    supervisor = Supervisor(args.output_dir, args.bin_dir, nodes, ros_args, args.max_restarts,
+                            not args.no_respawn, args.grace)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, supervisor.on_signal)
+    return supervisor.run()
+
+
+if __name__ == '__main__':
+    sys.exit(main())
