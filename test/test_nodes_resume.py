@@ -26,8 +26,6 @@ def test_the_episode_record_counts_whole_episodes_only(tmp_path):
     assert resume.recorded_episodes(path, N) == 0  # no file yet: a fresh start
     _write(path, _records(7), tail='{"episode": 2, "tt')  # a line cut by the kill
     assert resume.recorded_episodes(path, N) == 2
-    assert resume.resume_tti(path, N, episodes=10) == 6
-    assert resume.resume_tti(path, N, episodes=2) == 3  # all there: the last one again
     records, ends = resume.load_records(path, N)
     assert records == _records(6)
     text = path.read_bytes()
@@ -49,12 +47,11 @@ def test_a_record_that_is_not_the_expected_one_is_refused_by_name(tmp_path):
 
 
 def test_the_ledger_at_a_resume_point_counts_one_message_per_tti_or_per_episode():
-    sent, accepted = resume.ledger_at(40, 20, ['uav_pose', 'uav_subsamples', 'ready', 'done',
-                                               'metrics_episode'],
-                                      ['channel_command', 'status', 'clock'])
-    assert sent == {'uav_pose': 40, 'uav_subsamples': 40, 'ready': 0, 'done': 0,
-                    'metrics_episode': 2}
-    assert accepted == {'channel_command': 40, 'status': 0, 'clock': 0}
+    counts = {key: resume.count_at(key, 40, 20) for key in (
+        'uav_pose', 'uav_subsamples', 'channel_command', 'ready', 'done', 'status', 'clock',
+        'metrics_episode')}
+    assert counts == {'uav_pose': 40, 'uav_subsamples': 40, 'channel_command': 40, 'ready': 0,
+                      'done': 0, 'status': 0, 'clock': 0, 'metrics_episode': 2}
     assert set(resume.PER_TTI_TOPICS) == set(accounting.AUDITED) - {'done'}
 
 

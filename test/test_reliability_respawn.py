@@ -18,6 +18,7 @@ import pytest
 from uav_goal_comm.core.config import load_scenario
 from uav_goal_comm.core.policies import PController
 from uav_goal_comm.nodes import protocol
+from uav_goal_comm.nodes.inprocess import run_in_process
 from uav_goal_comm.nodes.reference import first_difference
 from uav_goal_comm.nodes.reference import reference_records
 from uav_goal_comm.nodes.resume import comparable_summary
@@ -236,3 +237,45 @@ def test_the_run_fails_once_the_respawns_are_spent(tmp_path, ros_domain_id):
     assert summary['complete'] is False and summary['failed'] is True
     assert len(summary['restarts']) == 1
     assert [r for r, p in _pids(out).items() if _alive(p)] == []
+
+
+def _in_process(out, domain_id, episodes, resume_from=''):
+    return run_in_process({'scenario_overrides': ['timing.episode_ttis=20'],
+                           'resume_from': resume_from},
+                          {'sim_clock': {'episodes': episodes, 'output_dir': str(out)},
+                           'metrics': {'output_dir': str(out)}},
+                          domain_id=domain_id, timeout_s=120.0)
+
+
+def test_resume_from_an_episode_record_cut_mid_episode_or_complete(tmp_path, ros_domain_id):
+    """The resume protocol without the supervisor (one process): a record cut mid-episode
+    (as a kill leaves it) resumes at its last whole episode; a complete record (every TTI in,
+    the run killed before it finished) only ends. Both give the clean run's files."""
+    clean = _in_process(tmp_path / 'clean', ros_domain_id, 3)
+    assert set(clean.exit_codes.values()) == {0}
+    text = (tmp_path / 'clean' / 'ttis.jsonl').read_text()
+    lines = text.splitlines(keepends=True)
+    for name, kept in (('cut', ''.join(lines[:47]) + lines[47][:30]), ('complete', text)):
+        out = tmp_path / name
+        out.mkdir()
+        (out / 'ttis.jsonl').write_text(kept)
+        run = _in_process(out, ros_domain_id, 3, str(out / 'ttis.jsonl'))
+        assert set(run.exit_codes.values()) == {0}, name
+        assert run.nodes['sim_clock'].first_tti == (40 if name == 'cut' else 60)
+        assert (out / 'ttis.jsonl').read_text() == text, name
+        assert comparable_summary(run.summary) == comparable_summary(clean.summary), name
+
+
+def test_a_node_built_for_another_resume_point_refuses_the_run(tmp_path, ros_domain_id):
+    """A participant started for a new run while the clock resumes (or the reverse) stops
+    the run with a message naming both TTIs, instead of running from the wrong state."""
+    clean = _in_process(tmp_path, ros_domain_id, 2)
+    assert set(clean.exit_codes.values()) == {0}
+    record = str(tmp_path / 'ttis.jsonl')
+    run = run_in_process({'scenario_overrides': ['timing.episode_ttis=20']},
+                         {'sim_clock': {'episodes': 3, 'output_dir': str(tmp_path),
+                                        'resume_from': record}},
+                         domain_id=ros_domain_id, timeout_s=120.0)
+    assert run.exit_codes['uav'] == 1
+    assert 'the clock starts the run at TTI 40, this node was built for TTI 0' in \
+        run.nodes['uav'].reason

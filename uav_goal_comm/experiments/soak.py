@@ -77,19 +77,20 @@ def run(out: Path, domain_id: int, episodes: int, episode_ttis: int, kills=()) -
     started = time.monotonic()
     log = open(out.parent / f'{out.name}.stderr', 'w', encoding='utf-8')
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=log, text=True)
-    rss_start, rss_end, sent = {}, {}, []
+    rss_start, rss_end, first_pid, sent = {}, {}, {}, []
     pending = list(kills)
     try:
         while proc.poll() is None:
             records = _count(out / 'ttis.jsonl')
             pids = _pids(out)
             for role, pid in pids.items():
+                first_pid.setdefault(role, pid)
                 mib = rss_mib(pid)
-                if mib is None:
-                    continue
-                if records >= episode_ttis and not sent and role not in rss_start:
+                if mib is None or pid != first_pid[role]:
+                    continue  # the memory figures are those of each role's first process
+                if records >= episode_ttis and role not in rss_start:
                     rss_start[role] = mib
-                if not sent:
+                if role in rss_start:
                     rss_end[role] = mib
             if pending and records >= pending[0][1]:
                 role, tti = pending.pop(0)
@@ -121,9 +122,29 @@ def run(out: Path, domain_id: int, episodes: int, episode_ttis: int, kills=()) -
         'rss_end_mib': {r: round(v, 1) for r, v in sorted(rss_end.items())},
         'kills': [{'role': r, 'pid': p, 'at_tti': t} for r, p, t, _ in sent],
         'restarts': len(summary.get('restarts', [])),
+        'restart_causes': [(x.get('roles'), x.get('cause')) for x in summary.get('restarts', [])],
+        'rss_of_first_processes_until_end': not summary.get('restarts'),
         'resumed_at_tti': [x.get('resumed_at_tti') for x in summary.get('restarts', [])],
         'detection_latency_s': [round(x, 3) for x in latencies],
     }
+
+
+def _matches_core_env(path: Path, episodes: int, episode_ttis: int) -> bool:
+    """The run's records equal BatchEnv(scenario, 1)'s with the P-controller, exactly."""
+    from uav_goal_comm.core.config import load_scenario
+    from uav_goal_comm.core.policies import PController
+    from uav_goal_comm.nodes.reference import first_difference
+    from uav_goal_comm.nodes.reference import reference_records
+    scenario = load_scenario(None, [f'timing.episode_ttis={episode_ttis}'])
+    try:
+        records = [json.loads(line) for line in path.read_text().splitlines()]
+    except OSError:
+        return False
+    difference = first_difference(records, reference_records(scenario, PController(scenario),
+                                                             episodes))
+    if difference:
+        print(f'soak: records differ from the core env: {difference}')
+    return difference is None
 
 
 def main(argv=None) -> int:
@@ -135,6 +156,8 @@ def main(argv=None) -> int:
     parser.add_argument('--domain-id', type=int, default=210)
     parser.add_argument('--work-dir', default=None)
     parser.add_argument('--json', default='results/soak.json')
+    parser.add_argument('--clean-only', action='store_true',
+                        help='only the uninterrupted run (and its check against the core env)')
     args = parser.parse_args(argv)
     if args.ttis < args.episode_ttis or args.ttis % args.episode_ttis:
         parser.error('--ttis must be a positive multiple of --episode-ttis')
@@ -148,6 +171,21 @@ def main(argv=None) -> int:
     kills = [(ROLES[i], t) for i, t in zip(rng.integers(0, len(ROLES), args.kills), kill_ttis)]
     load_before = os.getloadavg()
     clean = run(work / 'clean', args.domain_id, episodes, args.episode_ttis)
+    core = _matches_core_env(work / 'clean' / 'ttis.jsonl', episodes, args.episode_ttis)
+    print(f'soak: clean run: exit {clean["exit_code"]}, {clean["ttis"]} TTIs in '
+          f'{clean["wall_s"]} s, lost {clean["messages_lost"]}, restarts {clean["restarts"]}; '
+          f'records == core env: {core}', flush=True)
+    if args.clean_only:
+        result = {'ttis': args.ttis, 'episode_ttis': args.episode_ttis,
+                  'load_before': [round(x, 2) for x in load_before],
+                  'load_after': [round(x, 2) for x in os.getloadavg()], 'clean': clean,
+                  'clean_matches_core_env': core, 'work_dir': str(work)}
+        print('  RSS MiB start -> end: ' + ', '.join(
+            f'{role} {clean["rss_start_mib"][role]} -> {clean["rss_end_mib"].get(role)}'
+            for role in clean['rss_start_mib']))
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(result, indent=2) + '\n', encoding='utf-8')
+        return 0 if core and clean['exit_code'] == 0 else 1
     killed = run(work / 'killed', args.domain_id + 1, episodes, args.episode_ttis, kills)
     same_records = (work / 'clean' / 'ttis.jsonl').read_bytes() == \
         (work / 'killed' / 'ttis.jsonl').read_bytes()
@@ -160,7 +198,8 @@ def main(argv=None) -> int:
     result = {'ttis': args.ttis, 'episode_ttis': args.episode_ttis, 'seed': args.seed,
               'load_before': [round(x, 2) for x in load_before],
               'load_after': [round(x, 2) for x in os.getloadavg()],
-              'clean': clean, 'killed': killed, 'identical_records': same_records,
+              'clean': clean, 'killed': killed, 'clean_matches_core_env': core,
+              'identical_records': same_records,
               'identical_summary': same_summary, 'work_dir': str(work)}
     print(f'soak: {args.ttis} TTIs x 2 runs, load {load_before[0]:.2f} -> '
           f'{result["load_after"][0]:.2f} (1-min avg)')

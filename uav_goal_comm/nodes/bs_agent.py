@@ -57,16 +57,12 @@ class BsAgentNode(Participant):
         self.subscription('channel_ack', DiagnosticArray, self._on_ack, raw=True)
         self.inbox = protocol.Inbox(('uav_pose', 'target_odom', 'channel_ack'),
                                     {'target_odom': protocol.TARGET_LEAD_TTIS})
-        self.k = 0  # the TTI to act on next
-        self.inbox.expect('uav_pose', 0)
-        self.inbox.expect('target_odom', 0)
+        # the TTI to act on next (resumed: an episode start, where _act resets the
+        # observation history and the policy)
+        self.k = self.first_tti
+        self.inbox.expect('uav_pose', self.k)
+        self.inbox.expect('target_odom', self.k)
         self.sent: tuple[np.ndarray, int] | None = None  # (velocity (1, 3), K_max) of TTI k
-
-    def on_position(self, first_tti: int) -> None:
-        # an episode start: _act resets the observation history and the policy there
-        self.k = first_tti
-        self.inbox.expect('uav_pose', first_tti)
-        self.inbox.expect('target_odom', first_tti)
 
     def _on_uav_pose(self, raw: bytes) -> None:
         if self.take_raw('uav_pose', raw, cdr.POSE_STAMPED, lambda block: protocol.finite_vector(

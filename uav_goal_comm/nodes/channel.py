@@ -31,6 +31,8 @@ class ChannelNode(Participant):
     def __init__(self, node_name: str | None = None, **kwargs):
         super().__init__(node_name, **kwargs)
         self.channel = DownlinkChannel(self.scenario, stream(self.scenario.seed, 'channel'))
+        # resumed: the stream as it is after transmitting TTIs 0 .. first_tti - 1
+        self.channel.skip_ttis(self.first_tti)
         self.velocity_low_mps, self.velocity_high_mps = ActionSpace(
             self.scenario.actions).velocity_bounds_mps()
         self.k_cap = self.scenario.k_cap
@@ -41,12 +43,7 @@ class ChannelNode(Participant):
         self.subscription('uav_pose', PoseStamped, self._on_pose, raw=True)
         self.subscription('bs_command', TwistStamped, self._on_command, raw=True)
         self.inbox = protocol.Inbox(('uav_pose', 'bs_command'))
-        self._expect(0)
-
-    def on_position(self, first_tti: int) -> None:
-        # the stream as it is after transmitting TTIs 0 .. first_tti - 1
-        self.channel.skip_ttis(first_tti)
-        self._expect(first_tti)
+        self._expect(self.first_tti)
 
     def _expect(self, k: int) -> None:
         self.inbox.expect('uav_pose', k)

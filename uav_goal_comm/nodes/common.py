@@ -98,8 +98,6 @@ class SimNode(Node):
         self.reason = ''
         self.accounting: dict[str, dict[str, int]] = {}
         self.sent_counts: dict[str, int] = {}  # publisher topic key -> messages sent
-        #: a resumed node's lock-step inputs that came before it knew the resume point
-        self._held: list | None = []
         self._publishers_by_key = {}
         self._subscriptions_by_key = {}
         scenario_file = self.param('scenario_file', '', 'scenario YAML merged over the '
@@ -129,11 +127,11 @@ class SimNode(Node):
             f'one message would leave the others waiting; during the run it is a heartbeat '
             f'every {HEARTBEAT_PERIOD_S} s, which a late observer still sees', low=0, high=15,
             read_only=True)
-        self.resume = self.param(
-            'resume', False, 'start where an interrupted run of the same output_dir left off '
-            '(run_all.sh sets it when it restarts the graph): the clock resumes at the first '
-            'episode its ttis.jsonl does not hold completely and announces that TTI, every '
-            'participant rebuilds its state for it (streams skipped, records reloaded)',
+        self.resume_from = self.param(
+            'resume_from', '', "the episode record (ttis.jsonl) of an interrupted run to "
+            "resume ('' = a new run; run_all.sh sets it when it restarts the graph): the run "
+            'starts at the first episode it does not hold completely, and every node builds '
+            'its state for that TTI before the handshake (streams skipped, records reloaded)',
             read_only=True)
         self.liveness_timeout_s = self.param(
             'liveness_timeout_s', 3.0, 'during a run, a node silent for this long (wall time) '
@@ -146,10 +144,25 @@ class SimNode(Node):
         except (ScenarioError, ValueError) as exc:
             raise StartupError(f'bad scenario: {exc}') from None
         self.fingerprint = protocol.scenario_fingerprint(self.scenario)
+        #: the TTI the run starts at: 0, or (resume_from) the episode start it resumes at
+        self.first_tti = self._resume_point()
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, 'diagnostics',
                                                      messages.OBSERVER_QOS)
         self._run_cpu_start_s: float | None = None  # process CPU time when the run started
         self.run_cpu_s: float | None = None  # process CPU time from the start to finish()
+
+    def _resume_point(self) -> int:
+        if not self.resume_from:
+            return 0
+        try:
+            episodes = resume.recorded_episodes(self.resume_from,
+                                                self.scenario.timing.episode_ttis)
+        except resume.ResumeError as exc:
+            raise StartupError(f'cannot resume: {exc}') from None
+        first = episodes * self.scenario.timing.episode_ttis
+        self.get_logger().info(f'resuming at TTI {first} (episode {episodes}) from '
+                               f'{self.resume_from}')
+        return first
 
     def mark_run_start(self) -> None:
         """The run has started: from now on this process's CPU time counts as the run's."""
@@ -196,33 +209,22 @@ class SimNode(Node):
     def publisher(self, key: str, msg_type, qos=messages.LOCKSTEP_QOS):
         pub = CountingPublisher(self.create_publisher(msg_type, protocol.TOPICS[key].name, qos),
                                 self.sent_counts, key)
-        self.sent_counts[key] = 0
+        # a resumed run's ledger starts where an uninterrupted run's is at its first TTI
+        self.sent_counts[key] = resume.count_at(key, self.first_tti,
+                                                self.tti_clock.episode_ttis)
         self._publishers_by_key[key] = pub
         return pub
 
     def subscription(self, key: str, msg_type, callback, qos=messages.LOCKSTEP_QOS,
                      raw: bool = False):
         """``raw``: the callback gets the serialized bytes (see cdr.py)."""
-        self.accounting[key] = {'accepted': 0, 'rejected': 0}
-        sub = self.create_subscription(msg_type, protocol.TOPICS[key].name,
-                                       self._held_until_positioned(key, callback), qos,
+        self.accounting[key] = {'accepted': resume.count_at(key, self.first_tti,
+                                                            self.tti_clock.episode_ttis),
+                                'rejected': 0}
+        sub = self.create_subscription(msg_type, protocol.TOPICS[key].name, callback, qos,
                                        raw=raw)
         self._subscriptions_by_key[key] = sub
         return sub
-
-    def _held_until_positioned(self, key: str, callback):
-        """``callback``, or for a resumed node's lock-step input a stand-in that keeps what
-        arrives until the clock has said where the run resumes (see Participant.position):
-        a peer that heard 'running' first may already send the first resumed TTI."""
-        if not self.resume or key not in resume.PER_TTI_TOPICS:
-            return callback
-
-        def held(msg):
-            if self._held is None:
-                callback(msg)
-            else:
-                self._held.append((callback, msg))
-        return held
 
     def unmatched(self) -> list[str]:
         """Endpoints of this node that have not yet matched every peer of the protocol."""
@@ -313,7 +315,8 @@ class Participant(SimNode):
         self.total_ttis: int | None = None  # from the clock's 'running' status
         self.clock_identity: tuple[str, str] | None = None  # (namespace, name), from it too
         self.tolerated_publishers: tuple[str, ...] = ()  # node names the clock lets through
-        self.progress_k = 0  # the TTI this node works on next (all before it are consumed)
+        # the TTI this node works on next (all before it are consumed)
+        self.progress_k = self.first_tti
         self.ready_pub = self.publisher('ready', Header, messages.OBSERVER_QOS)
         self.done_pub = self.publisher('done', Header)
         self.subscription('status', DiagnosticArray, self._on_status)
@@ -448,7 +451,7 @@ class Participant(SimNode):
                 total = int(values['ttis'])
                 clock_identity = (values['namespace'], values['node'])
                 tolerated = tuple(t for t in values.get('tolerated', '').split(',') if t)
-                first = self._resume_point(values, total)
+                first = self._announced_start(values, total)
             except (KeyError, ValueError) as exc:
                 self.reject('status', f'running status without a valid ttis value: {exc}')
                 return
@@ -459,7 +462,11 @@ class Participant(SimNode):
             self.tolerated_publishers = tolerated
             self._clock_heard_s = time.monotonic()
             self.mark_run_start()
-            if not self.position(first):
+            if first != self.first_tti:
+                self.finish(EXIT_ABORTED, f'the clock starts the run at TTI {first}, this node '
+                            f'was built for TTI {self.first_tti} (resume_from '
+                            f'{self.resume_from!r}): every node must resume from the same '
+                            'episode record')
                 return
             self.on_start()
             if self.progress_k == total:  # (its inputs came before the status)
@@ -509,46 +516,14 @@ class Participant(SimNode):
 
     # resuming -------------------------------------------------------------------------
 
-    def _resume_point(self, values: dict, total: int) -> int:
-        """The TTI the 'running' status starts the run at (``first_tti``, 0 if absent);
-        ValueError unless it is an episode start inside the run."""
+    def _announced_start(self, values: dict, total: int) -> int:
+        """The TTI the 'running' status starts the run at (``first_tti``, 0 if absent: a new
+        run); ValueError unless it is an episode start in 0..total (total: a resumed run
+        whose every record was in, which only has to end)."""
         first = int(values.get('first_tti', '0'))
-        if not 0 <= first < total or first % self.tti_clock.episode_ttis:
-            raise ValueError(f'first_tti {first} is not an episode start in 0..{total - 1}')
+        if not 0 <= first <= total or first % self.tti_clock.episode_ttis:
+            raise ValueError(f'first_tti {first} is not an episode start in 0..{total}')
         return first
-
-    def position(self, first_tti: int) -> bool:
-        """Take the run up at ``first_tti`` (0, or where the clock resumes it): the ledger
-        as an uninterrupted run has it there, the node's own state (``on_position``), then
-        the inputs kept until now. False if this node cannot (the run is then over for it)."""
-        if first_tti and not self.resume:
-            self.finish(EXIT_ABORTED, f'the clock resumes the run at TTI {first_tti}, but this '
-                        'node was started for a new run (parameter resume is false)')
-            return False
-        sent, accepted = resume.ledger_at(first_tti, self.tti_clock.episode_ttis,
-                                          self.sent_counts, self.accounting)
-        for key, n in sent.items():
-            self.sent_counts[key] += n
-        for key, n in accepted.items():
-            self.accounting[key]['accepted'] += n
-        self.progress_k = first_tti
-        if first_tti:
-            self.get_logger().info(f'resuming at TTI {first_tti} (episode '
-                                   f'{first_tti // self.tti_clock.episode_ttis})')
-        try:
-            self.on_position(first_tti)
-        except resume.ResumeError as exc:
-            self.finish(EXIT_ABORTED, f'cannot resume at TTI {first_tti}: {exc}')
-            return False
-        held, self._held = self._held or [], None
-        for callback, msg in held:
-            callback(msg)
-        return True
-
-    def on_position(self, first_tti: int) -> None:
-        """Hook: put this node's state at the start of TTI ``first_tti`` (an episode start;
-        0 for a new run, whose state the constructor built). Raise ResumeError if the
-        durable state needed is not there."""
 
 
 def log_startup_error(role: str, exc: Exception) -> None:

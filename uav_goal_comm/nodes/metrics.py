@@ -63,24 +63,28 @@ class MetricsNode(Participant):
         self.N = self.scenario.timing.episode_ttis
         self.output_dir = Path(output_dir) if output_dir else None
         self._ttis_file = None
-        self._recorded = None  # resume: (records, their ends in bytes) of the episode record
-        if self.resume and self.output_dir is None:
-            raise StartupError('resume needs output_dir (the ttis.jsonl to resume from)')
+        recorded = []  # resumed: the records before first_tti, and their ends in bytes
+        if self.resume_from:
+            if self.output_dir is None or Path(self.resume_from).resolve() != \
+                    (self.output_dir / 'ttis.jsonl').resolve():
+                raise StartupError(f'resume_from {self.resume_from!r} must be the ttis.jsonl '
+                                   f'of output_dir ({output_dir!r}): it goes on there')
+            try:
+                recorded, ends = resume.load_records(self.resume_from, self.N)
+            except resume.ResumeError as exc:
+                raise StartupError(f'cannot resume: {exc}') from None
         if self.output_dir is not None:
             try:
                 self.output_dir.mkdir(parents=True, exist_ok=True)
                 # a summary.json of an earlier run must not pass for this run's
                 (self.output_dir / 'summary.json').unlink(missing_ok=True)
-                if self.resume:  # read now, before the run: it can take seconds
-                    self._recorded = resume.load_records(self.output_dir / 'ttis.jsonl',
-                                                         self.N)
-                # line-buffered: a killed node leaves every TTI it closed on disk (resume:
-                # append; on_position truncates the file to the records it keeps)
+                # line-buffered: a killed node leaves every TTI it closed on disk (resumed:
+                # after the records kept, the rest -- the cut episode -- dropped)
                 self._ttis_file = open(self.output_dir / 'ttis.jsonl',
-                                       'a' if self.resume else 'w', encoding='utf-8',
+                                       'a' if self.resume_from else 'w', encoding='utf-8',
                                        buffering=1)
-            except resume.ResumeError as exc:
-                raise StartupError(f'cannot resume: {exc}') from None
+                if self.resume_from:
+                    self._ttis_file.truncate(ends[-1] if ends else 0)
             except OSError as exc:
                 raise StartupError(f'cannot write to output_dir {output_dir!r}: {exc}') from None
         self.tti_pub = self.publisher('metrics_tti', DiagnosticArray)
@@ -96,7 +100,7 @@ class MetricsNode(Participant):
         # the target may be TARGET_LEAD_TTIS ahead of this node, and the chain with it
         slots = ('uav_subsamples', 'target_subsamples', 'channel_ack')
         self.inbox = protocol.Inbox(slots, {s: protocol.TARGET_LEAD_TTIS for s in slots})
-        self._expect(0)
+        self._expect(self.first_tti)
         #: every TTI's record (what ttis.jsonl holds), kept in memory only without
         #: output_dir (in-process runs): with it the file is the record, and a long run's
         #: memory stays flat (~3 kB per TTI otherwise)
@@ -109,22 +113,10 @@ class MetricsNode(Participant):
         self._transmissions = 0
         self._decoded = 0
         self.summary: dict | None = None
-
-    def on_position(self, first_tti: int) -> None:
-        """Resume: take the records before ``first_tti`` back from ttis.jsonl (the sums
-        rebuilt from them in the same order, so bit for bit), drop the rest of the file."""
-        if self._recorded is None:
-            return  # a new run (first_tti 0)
-        records, ends = self._recorded
-        self._recorded = None
-        if first_tti > len(records):
-            raise resume.ResumeError(f'ttis.jsonl holds {len(records)} records of whole '
-                                     f'episodes, fewer than the {first_tti} before TTI '
-                                     f'{first_tti}')
-        for record in records[:first_tti]:
+        # resumed: the sums rebuilt from the records before first_tti, in the same order
+        # as the run made them (bit for bit)
+        for record in recorded:
             self._replay(record)
-        self._ttis_file.truncate(ends[first_tti - 1] if first_tti else 0)
-        self._expect(first_tti)
 
     def _replay(self, record: dict) -> None:
         """``_close`` of a recorded TTI: the sums only (nothing published or written)."""

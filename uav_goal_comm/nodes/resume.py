@@ -4,15 +4,17 @@ tests).
 What a restarted graph rebuilds its state from (only durable things):
 
 * ``ttis.jsonl``, written by metrics one line per TTI (line-buffered) and fsynced at every
-  episode end: its complete episodes are the *episode record*. The clock resumes at the first
-  episode it does not hold completely (``resume_tti``); metrics takes the records before that
-  TTI back (``load_records``) and truncates the file to them; the half-done episode is
-  discarded and rerun, so no TTI is recorded twice.
+  episode end: its complete episodes are the *episode record*. A resumed run (parameter
+  ``resume_from``) starts at the first episode it does not hold completely
+  (``recorded_episodes``); every node reads that before the handshake, the clock announces
+  it, the participants check it. Metrics takes the records before that TTI back
+  (``load_records``) and truncates the file to them; the half-done episode is discarded and
+  rerun, so no TTI is recorded twice.
 * the random streams: a component's stream at the start of episode e is a fresh
   ``rng.stream(seed, name)`` skipped past the draws of e episodes
   (``DownlinkChannel.skip_ttis``, ``TargetModel.skip_episodes``).
 * the message ledgers: every audited lock-step topic carries exactly one message per TTI, so
-  at TTI k an uninterrupted run has sent and accepted exactly k on each (``ledger_at``).
+  at TTI k an uninterrupted run has sent and accepted exactly k on each (``count_at``).
 """
 
 from __future__ import annotations
@@ -80,13 +82,6 @@ def recorded_episodes(path, episode_ttis: int) -> int:
     return episodes
 
 
-def resume_tti(path, episode_ttis: int, episodes: int) -> int:
-    """The TTI a resumed run of ``episodes`` episodes starts at: the first TTI of the first
-    episode ``path`` does not hold completely (the last episode if it holds them all: a run
-    killed after its last record still has to finish)."""
-    return min(recorded_episodes(path, episode_ttis), episodes - 1) * episode_ttis
-
-
 def load_records(path, episode_ttis: int) -> tuple[list[dict], list[int]]:
     """The records of the whole episodes ``path`` holds, and for each record the length in
     bytes of the file up to its end (to truncate it there); ResumeError if a line is not
@@ -102,15 +97,13 @@ def load_records(path, episode_ttis: int) -> tuple[list[dict], list[int]]:
     return records, ends
 
 
-def ledger_at(k: int, episode_ttis: int, sent_keys,
-              received_keys) -> tuple[dict[str, int], dict[str, int]]:
-    """(sent, accepted) counts an uninterrupted run's node has at TTI k (an episode start)
-    on the topics with a fixed count per TTI or per episode; 0 on the others."""
-    def count(key):
-        if key in PER_TTI_TOPICS:
-            return k
-        return k // episode_ttis if key in PER_EPISODE_TOPICS else 0
-    return {key: count(key) for key in sent_keys}, {key: count(key) for key in received_keys}
+def count_at(key: str, k: int, episode_ttis: int) -> int:
+    """How many messages an uninterrupted run has sent (and each subscriber accepted) on
+    topic ``key`` before TTI k, an episode start, if that is fixed: k on the per-TTI
+    topics, one per episode on the per-episode ones; 0 on the others (they start at 0)."""
+    if key in PER_TTI_TOPICS:
+        return k
+    return k // episode_ttis if key in PER_EPISODE_TOPICS else 0
 
 
 def comparable_summary(summary: dict) -> dict:

@@ -27,7 +27,6 @@ from std_msgs.msg import Header
 
 from . import messages
 from . import protocol
-from . import resume
 from .common import EXIT_ABORTED
 from .common import HEARTBEAT_PERIOD_S
 from .common import run_node
@@ -57,7 +56,15 @@ class SimClockNode(SimNode):
             "publish on the guarded topics beside the announced nodes (a test's fuzzer); any "
             'other extra publisher refuses or aborts the run'))
         self.total_ttis = self.episodes * self.scenario.timing.episode_ttis
-        self.first_tti = self._resume_point()
+        if self.first_tti > self.total_ttis:
+            raise StartupError(f'cannot resume: {self.resume_from} holds '
+                               f'{self.first_tti} records, more than the {self.total_ttis} '
+                               'TTIs of this run')
+        if self.resume_from:
+            self.get_logger().info(
+                f'resuming the run at TTI {self.first_tti} (episode '
+                f'{self.first_tti // self.scenario.timing.episode_ttis}): the records before it '
+                'are kept, the episode that was cut is run again')
         self.clock_pub = self.create_publisher(Clock, protocol.TOPICS['clock'].name,
                                                messages.CLOCK_QOS)
         self.status_pub = self.publisher('status', DiagnosticArray)
@@ -80,23 +87,6 @@ class SimClockNode(SimNode):
         self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog, clock=steady_clock())
 
     # start ----------------------------------------------------------------------------
-
-    def _resume_point(self) -> int:
-        """The TTI the run starts at: 0, or (parameter resume) the first episode the episode
-        record (output_dir/ttis.jsonl) does not hold completely."""
-        if not self.resume:
-            return 0
-        if self.output_dir is None:
-            raise StartupError('resume needs output_dir (the ttis.jsonl to resume from)')
-        try:
-            first = resume.resume_tti(self.output_dir / 'ttis.jsonl',
-                                      self.scenario.timing.episode_ttis, self.episodes)
-        except resume.ResumeError as exc:
-            raise StartupError(f'cannot resume: {exc}') from None
-        self.get_logger().info(f'resuming the run at TTI {first} (episode '
-                               f'{first // self.scenario.timing.episode_ttis}): the records '
-                               'before it are kept, the episode that was cut is run again')
-        return first
 
     def _on_ready(self, msg: Header) -> None:
         try:

@@ -9,13 +9,15 @@ Each node is a child process of this one, so its death is seen by waitpid (polle
 node that dies (killed by a signal, or an exit code that is none of the protocol's own
 verdicts), or is stopped or hung while the clock declares it dead (the clock's liveness
 timeout: SIGSTOP), makes the supervisor respawn *every* node of the graph with the same
-arguments plus ``resume:=true``: the clock resumes at the first episode the episode record
-(ttis.jsonl) does not hold completely and every node rebuilds its state for that TTI
-(nodes/resume.py). All of them, not the dead one alone: the survivors' DDS participants keep a
-SIGKILLed process's endpoints for their lease (~20 s), so beside the restarted node they would
-see a second endpoint under its name (an intruder) and count its dead readers as matched (the
-first messages to the new one could be lost); fresh processes see a fresh graph. The old
-processes are killed and reaped before the new ones start: never two live copies of a role.
+arguments plus ``resume_from:=<output dir>/ttis.jsonl``: the run resumes at the first episode
+that episode record does not hold completely, every node rebuilding its state for that TTI
+before the handshake (nodes/resume.py). All of them, not the dead one alone: the survivors'
+DDS participants keep a SIGKILLed process's endpoints for their lease (~20 s), so beside the
+restarted node they would see a second endpoint under its name (an intruder) and count its
+dead readers as matched (the first messages to the new one could be lost); fresh processes
+see a fresh graph. The old processes are killed and reaped before the new ones start: never
+two live copies of a role. A node crashed by a Python exception (exit 1 with a traceback in
+its log) counts as dead too.
 
 Each role may be the cause of ``--max-restarts`` restarts; one more death fails the run as
 before (``--no-respawn``: at the first): the others get ``--grace`` s to stop on their own
@@ -138,7 +140,8 @@ class Supervisor:
     # processes ------------------------------------------------------------------------
 
     def start_all(self, resume: bool) -> None:
-        args = self.ros_args + (['-p', 'resume:=true'] if resume else [])
+        record = self.output_dir / 'ttis.jsonl'
+        args = self.ros_args + (['-p', f'resume_from:={record}'] if resume else [])
         for role in self.nodes:
             log_path = self.output_dir / f'{role}.log'
             with open(log_path, 'a' if resume else 'w', encoding='utf-8') as log:

@@ -31,6 +31,9 @@ class TargetNode(Participant):
         super().__init__(node_name, **kwargs)
         # the constructor draws once, like BatchEnv's, before the first reset() draws again
         self.target = make_target(self.scenario, 1, stream(self.scenario.seed, 'target'))
+        # resumed: the stream as it is after the episodes before first_tti (an episode start)
+        self.target.skip_episodes(self.first_tti // self.tti_clock.episode_ttis,
+                                  self.tti_clock.episode_ttis)
         self.odom_pub = self.publisher('target_odom', Odometry)
         self.odom_writer = cdr.ODOMETRY.writer(messages.odometry(0, (0.0,) * 3, (0.0,) * 3))
         self.subsamples_writer = cdr.POSE_ARRAY.writer(messages.pose_array(
@@ -38,16 +41,9 @@ class TargetNode(Participant):
         self.subsamples_pub = self.publisher('target_subsamples', PoseArray)
         self.subscription('metrics_tti', DiagnosticArray, self._on_credit, raw=True)
         self.inbox = protocol.Inbox(('metrics_tti',))
-        self.inbox.expect('metrics_tti', 0)
-        self.k = 0  # the next TTI to fly
+        self.inbox.expect('metrics_tti', self.first_tti)
+        self.k = self.first_tti  # the next TTI to fly
         self.lead_ttis = protocol.TARGET_LEAD_TTIS
-
-    def on_position(self, first_tti: int) -> None:
-        # the stream as it is after the episodes before first_tti (an episode start)
-        self.target.skip_episodes(first_tti // self.tti_clock.episode_ttis,
-                                  self.tti_clock.episode_ttis)
-        self.k = first_tti
-        self.inbox.expect('metrics_tti', first_tti)
 
     def on_start(self) -> None:
         self._go_ahead()

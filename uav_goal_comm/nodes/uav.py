@@ -41,7 +41,8 @@ class UavNode(Participant):
         self.inbox = protocol.Inbox(('channel_command',))  # nothing expected before the start
 
     def on_start(self) -> None:
-        self._begin(self.progress_k)  # 0, or the episode start the run resumes at
+        if self.progress_k < self.total_ttis:  # 0, or the episode start the run resumes at
+            self._begin(self.progress_k)
 
     def _begin(self, k: int) -> None:
         """TTI k starts: reset at an episode's first TTI, expect its command, say where."""
