@@ -67,13 +67,14 @@ def _pids(out: Path) -> dict[str, int]:
     return pids
 
 
-def run(out: Path, domain_id: int, episodes: int, episode_ttis: int, kills=()) -> dict:
+def run(out: Path, domain_id: int, episodes: int, episode_ttis: int, kills=(),
+        params: str | None = None) -> dict:
     """One run_all.sh run; ``kills``: (role, TTI) pairs, each SIGKILLed once the records
     reach that TTI. Returns its figures."""
     cmd = ['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'), '--domain-id', str(domain_id),
            '--output-dir', str(out), '--episodes', str(episodes), '--no-record', '--no-plot',
            '--max-restarts', str(max(3, len(kills))), '--set',
-           f'timing.episode_ttis={episode_ttis}']
+           f'timing.episode_ttis={episode_ttis}'] + (['--params', params] if params else [])
     started = time.monotonic()
     log = open(out.parent / f'{out.name}.stderr', 'w', encoding='utf-8')
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=log, text=True)
@@ -156,6 +157,8 @@ def main(argv=None) -> int:
     parser.add_argument('--domain-id', type=int, default=210)
     parser.add_argument('--work-dir', default=None)
     parser.add_argument('--json', default='results/soak.json')
+    parser.add_argument('--params', default=None,
+                        help='ROS params file for run_all.sh (e.g. a longer liveness_timeout_s)')
     parser.add_argument('--clean-only', action='store_true',
                         help='only the uninterrupted run (and its check against the core env)')
     args = parser.parse_args(argv)
@@ -170,7 +173,7 @@ def main(argv=None) -> int:
         args.kills, replace=False) + rng.integers(0, args.episode_ttis // 2, args.kills))
     kills = [(ROLES[i], t) for i, t in zip(rng.integers(0, len(ROLES), args.kills), kill_ttis)]
     load_before = os.getloadavg()
-    clean = run(work / 'clean', args.domain_id, episodes, args.episode_ttis)
+    clean = run(work / 'clean', args.domain_id, episodes, args.episode_ttis, (), args.params)
     core = _matches_core_env(work / 'clean' / 'ttis.jsonl', episodes, args.episode_ttis)
     print(f'soak: clean run: exit {clean["exit_code"]}, {clean["ttis"]} TTIs in '
           f'{clean["wall_s"]} s, lost {clean["messages_lost"]}, restarts {clean["restarts"]}; '
@@ -186,7 +189,8 @@ def main(argv=None) -> int:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(result, indent=2) + '\n', encoding='utf-8')
         return 0 if core and clean['exit_code'] == 0 else 1
-    killed = run(work / 'killed', args.domain_id + 1, episodes, args.episode_ttis, kills)
+    killed = run(work / 'killed', args.domain_id + 1, episodes, args.episode_ttis, kills,
+                 args.params)
     same_records = (work / 'clean' / 'ttis.jsonl').read_bytes() == \
         (work / 'killed' / 'ttis.jsonl').read_bytes()
     try:
