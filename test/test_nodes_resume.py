@@ -3,6 +3,8 @@ the supervisor's verdict on an exit."""
 
 import json
 import signal
+import subprocess
+import sys
 
 import pytest
 
@@ -87,3 +89,30 @@ def test_the_supervisor_refuses_a_negative_restart_limit(tmp_path):
     with pytest.raises(SystemExit):
         supervisor.main(['--output-dir', str(tmp_path), '--bin-dir', str(tmp_path),
                          '--nodes', 'uav,ghost'])
+
+
+def _child(code_after_s):
+    """A child process that exits after a while with a code, or (None) stays."""
+    script = ('import sys, time; time.sleep(1000)' if code_after_s is None else
+              f'import sys, time; time.sleep({code_after_s[1]}); sys.exit({code_after_s[0]})')
+    return subprocess.Popen([sys.executable, '-c', script])
+
+
+@pytest.mark.parametrize('child, respawned', [
+    ((130, 0.3), False),  # told to stop (SIGINT to it): it left the graph before it exited
+    ((1, 0.3), True),     # exited after the clock's abort (starved past the timeout)
+    (None, True),         # still there: hung
+])
+def test_a_node_the_clock_declared_dead_is_judged_by_how_it_ends(tmp_path, monkeypatch, child,
+                                                                 respawned):
+    monkeypatch.setattr(supervisor, 'EXIT_WAIT_S', 1.5)
+    sup = supervisor.Supervisor(tmp_path, tmp_path, ['metrics'], [])
+    sup.procs['metrics'] = proc = _child(child)
+    try:
+        verdict = sup._judge_declared_dead(['metrics'])
+    finally:
+        proc.kill()
+        proc.wait()
+    assert (verdict is not None) == respawned
+    if respawned:
+        assert verdict[0] == ['metrics']

@@ -46,6 +46,8 @@ POLL_S = 0.02
 #: wall s to wait for the clock to log why it aborted, when a participant exits 1 first (the
 #: clock names a node gone from the graph within 0.5 s, a silent one after liveness_timeout_s)
 ABORT_LINE_WAIT_S = 5.0
+#: wall s a node the clock declared dead gets to exit by itself before it counts as hung
+EXIT_WAIT_S = 3.0
 #: wall s nodes get to stop after SIGINT before SIGKILL (as run_all.sh's cleanup)
 STOP_S = 5.0
 #: exit codes that are the protocol's verdicts (common.py), not a death
@@ -196,11 +198,7 @@ class Supervisor:
             return [role], cause
         if code != EXIT_ABORTED:
             return None
-        try:  # (this start's part of the log only)
-            log = (self.output_dir / f'{role}.log').read_text(errors='replace')
-        except OSError:
-            log = ''
-        if TRACEBACK in log.rsplit(RESTART_MARK, 1)[-1]:
+        if self.crashed(role):
             return [role], 'crashed (a Python exception, exit code 1)'
         # the run was aborted: because one of ours is stopped, or hung, and was declared dead?
         stopped = [r for r in self.alive() if process_state(self.procs[r].pid) in ('T', 't')]
@@ -211,11 +209,34 @@ class Supervisor:
         while True:
             silent = [r for r in silent_roles(last_abort_line(clock_log)) if r in self.procs]
             if silent:
-                return silent, 'declared dead by the clock (hung, or gone from the graph)'
+                return self._judge_declared_dead(silent)
             if protocol.CLOCK not in self.procs or time.monotonic() > deadline or \
                     self.procs[protocol.CLOCK].poll() is not None:
                 return None
             time.sleep(POLL_S)
+
+    def crashed(self, role: str) -> bool:
+        """The latest process of ``role`` printed a Python traceback (this start's part of
+        its log only)."""
+        try:
+            log = (self.output_dir / f'{role}.log').read_text(errors='replace')
+        except OSError:
+            return False
+        return TRACEBACK in log.rsplit(RESTART_MARK, 1)[-1]
+
+    def _judge_declared_dead(self, roles: list[str]) -> tuple[list[str], str] | None:
+        """The clock declared ``roles`` dead (silent, or gone from the graph). A node told
+        to stop (SIGINT/SIGTERM to it: exit 130) leaves the graph before its process exits:
+        wait up to ``EXIT_WAIT_S`` for them to exit; None (the run fails as before) if one
+        was stopped that way, else respawn (hung and still there, or it exited 1 after the
+        clock's abort: a node starved past liveness_timeout_s, or by an abort of its own)."""
+        deadline = time.monotonic() + EXIT_WAIT_S
+        while time.monotonic() < deadline and any(
+                self.procs[r].poll() is None for r in roles):
+            time.sleep(POLL_S)
+        if any(self.procs[r].poll() in (EXIT_INTERRUPTED, EXIT_STARTUP) for r in roles):
+            return None
+        return roles, 'declared dead by the clock (hung, or gone from the graph)'
 
     def respawn(self, role: str, code: int, blamed: list[str], cause: str) -> None:
         noticed = time.time()
