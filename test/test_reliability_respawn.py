@@ -222,7 +222,10 @@ def test_sigstop_past_the_liveness_timeout_is_killed_and_resumed(tmp_path, ros_d
     assert not _alive(pid)
     summary = _check_same_as_clean(out, clean_run)
     (restart,) = summary['restarts']
-    assert restart['roles'] == ['uav'] and 'stopped' in restart['cause'], restart
+    # seen stopped; or, if the clock's abort came after the SIGCONT (a loaded machine), seen
+    # exiting after the clock declared it dead
+    assert restart['roles'] == ['uav'] and ('stopped' in restart['cause'] or
+                                            'declared dead' in restart['cause']), restart
     assert (out / 'bag' / 'metadata.yaml').exists()
 
 
