@@ -41,6 +41,11 @@ from .common import steady_clock
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 
 
+#: with stop_after_abort false: after an 'aborted', wall s without any message (no resumed
+#: run) after which the recorder closes the bag anyway
+RESUME_WAIT_S = 60.0
+
+
 def message_class(type_name: str):
     """'geometry_msgs/msg/PoseStamped' -> the rclpy message class."""
     package, kind, name = type_name.split('/')
@@ -62,6 +67,7 @@ class Recorder(Node):
         #: false under run_all.sh --respawn: an aborted run may be resumed (the bag then goes
         #: on; run_all.sh stops the recorder if the run is not resumed)
         self.stop_after_abort = self.declare_parameter('stop_after_abort', True).value
+        self._aborted = False  # an 'aborted' was seen (and stop_after_abort is false)
         if not bag_dir:
             raise BagError('parameter bag_dir is empty: where should the bag go?')
         topics = {t.name: t.type_name for t in protocol.TOPICS.values()}
@@ -89,7 +95,11 @@ class Recorder(Node):
         self.get_logger().info(f'recording {len(topics)} topics into {bag_dir}')
 
     def _check_done(self) -> None:
-        if self.run_over and time.monotonic() - self._last_message_s >= self.quiet_s:
+        quiet_s = time.monotonic() - self._last_message_s
+        if self.run_over and quiet_s >= self.quiet_s:
+            self.done = True
+        # not resumed after all (run_all.sh gone without stopping it): do not record forever
+        if self._aborted and quiet_s >= RESUME_WAIT_S:
             self.done = True
 
     def _on_message(self, topic: str, data: bytes) -> None:
@@ -100,6 +110,7 @@ class Recorder(Node):
             ends = ('finished', 'aborted') if self.stop_after_abort else ('finished',)
             if status and status[0].message.startswith(ends):
                 self.run_over = True
+            self._aborted = bool(status) and status[0].message.startswith('aborted')
         if topic not in self._qos_known:  # the publishers' offered QoS, while they exist
             self._qos_known.add(topic)
             infos = self.get_publishers_info_by_topic(topic)
