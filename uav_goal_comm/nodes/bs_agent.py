@@ -57,9 +57,11 @@ class BsAgentNode(Participant):
         self.subscription('channel_ack', DiagnosticArray, self._on_ack, raw=True)
         self.inbox = protocol.Inbox(('uav_pose', 'target_odom', 'channel_ack'),
                                     {'target_odom': protocol.TARGET_LEAD_TTIS})
-        self.k = 0  # the TTI to act on next
-        self.inbox.expect('uav_pose', 0)
-        self.inbox.expect('target_odom', 0)
+        # the TTI to act on next (resumed: an episode start, where _act resets the
+        # observation history and the policy)
+        self.k = self.first_tti
+        self.inbox.expect('uav_pose', self.k)
+        self.inbox.expect('target_odom', self.k)
         self.sent: tuple[np.ndarray, int] | None = None  # (velocity (1, 3), K_max) of TTI k
 
     def _on_uav_pose(self, raw: bytes) -> None:
