@@ -12,14 +12,36 @@ from uav_goal_comm.nodes import protocol
 
 
 def test_tti_clock_round_trips_and_rejects_off_grid_stamps():
-    clock = protocol.TtiClock(0.001, 100)
+    clock = protocol.TtiClock(0.001, 100, protocol.RUN_EPOCH_NS)
     for k in (0, 1, 99, 100, 12345):
         assert clock.index(clock.stamp_ns(k)) == k
     assert clock.split(250) == (2, 50)
     with pytest.raises(ValueError, match='not the start of a TTI'):
-        clock.index(1_500_000)
+        clock.index(protocol.RUN_EPOCH_NS + 1_500_000)
     with pytest.raises(ValueError):
         clock.index(-1_000_000)
+
+
+def test_the_first_tti_is_not_stamped_with_the_zero_time():
+    clock = protocol.TtiClock(0.1, 20)
+    with pytest.raises(ValueError, match='no t0 yet'):
+        clock.index(0)  # before the run announced t0, no stamp names a TTI
+    with pytest.raises(ValueError, match='no t0 yet'):
+        clock.stamp_ns(0)
+    clock.start(protocol.RUN_EPOCH_NS)
+    assert clock.stamp_ns(0) == protocol.RUN_EPOCH_NS == 946_684_800 * protocol.NS_PER_S
+    assert clock.stamp_ns(7) == protocol.RUN_EPOCH_NS + 7 * 100_000_000
+    for stamp in (0, protocol.RUN_EPOCH_NS - clock.tti_ns):  # a default stamp, before t0
+        with pytest.raises(ValueError, match='not the start of a TTI of this run'):
+            clock.index(stamp)
+    for bad in (-1, 1.5, True, protocol.MAX_STAMP_NS + 1):
+        with pytest.raises(ValueError, match='is not a stamp'):
+            clock.start(bad)
+    # the last stamp of a run must fit a header's int32 seconds
+    room_ttis = (protocol.MAX_STAMP_NS - protocol.RUN_EPOCH_NS) // clock.tti_ns
+    assert clock.last_stamp_ns(room_ttis) <= protocol.MAX_STAMP_NS
+    with pytest.raises(ValueError, match='past the largest header stamp'):
+        clock.last_stamp_ns(room_ttis + 1)
     with pytest.raises(ValueError, match='nanoseconds'):
         protocol.TtiClock(1.5e-10, 10)
 

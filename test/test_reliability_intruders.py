@@ -139,3 +139,118 @@ def test_a_forged_finished_is_refused_by_every_participant(ros_domain_id):
         scenario, PController(scenario), EPISODES)) is None
     for role in protocol.PARTICIPANTS:
         assert run.nodes[role].accounting['status']['rejected'] >= 1, role
+
+
+class OneShot(Node):
+    """Publishes one message on a topic once ``ready()`` holds and it has ``matched``
+    subscribers, then leaves the graph: a `ros2 topic pub --once`."""
+
+    def __init__(self, context, name, key, msg_type):
+        super().__init__(name, context=context)
+        self.pub = self.create_publisher(msg_type, protocol.TOPICS[key].name,
+                                         messages.LOCKSTEP_QOS)
+        self.sent = 0
+
+
+def test_inputs_before_the_start_are_ignored_and_counted(ros_domain_id):
+    """A default PoseStamped() (stamp 0) reaches bs_agent and channel before the run is
+    'running': it is held, then rejected as early against the announced t0; TTI 0 is the real
+    uav's and nobody blames it."""
+    shots = []
+
+    def before_spin(nodes, context):
+        shots.append(OneShot(context, 'early', 'uav_pose', PoseStamped))
+        return shots
+
+    def on_spin(nodes, executor):
+        shot = shots[0]
+        if not shot.sent and shot.pub.get_subscription_count() >= 2:
+            assert not nodes['sim_clock'].started
+            shot.pub.publish(PoseStamped())
+            shot.sent += 1
+
+    # tolerated: the clock would otherwise refuse to start while it is still in the graph
+    run = _run(ros_domain_id, {'tolerated_publishers': ['early']}, EPISODES,
+               before_spin=before_spin, on_spin=on_spin)
+    assert shots[0].sent == 1
+    assert set(run.exit_codes.values()) == {0}, (run.exit_codes, _clock_reason(run))
+    scenario = load_scenario(None, OVERRIDES)
+    assert first_difference(run.records, reference_records(
+        scenario, PController(scenario), EPISODES)) is None
+    for role in ('bs_agent', 'channel'):
+        counts = run.nodes[role].accounting['uav_pose']
+        assert counts == {'accepted': EPISODES * 20, 'rejected': 1, 'early': 1}, (role, counts)
+    assert run.nodes['sim_clock'].tti_clock.stamp_ns(0) == protocol.RUN_EPOCH_NS != 0
+
+
+class Echo(Node):
+    """On every pose of TTI k the uav sends, at once sends a copy stamped TTI k + 1 -- the
+    pose bs_agent and channel take next, before the uav has flown TTI k: right topic, type,
+    stamp and content, only the writer is not the announced one."""
+
+    def __init__(self, context, tti_clock, limit):
+        super().__init__('echo', context=context)
+        self.pub = self.create_publisher(PoseStamped, protocol.TOPICS['uav_pose'].name,
+                                         messages.LOCKSTEP_QOS)
+        self.create_subscription(PoseStamped, protocol.TOPICS['uav_pose'].name, self._on_pose,
+                                 messages.LOCKSTEP_QOS)
+        self.tti_clock, self.limit, self.sent = tti_clock, limit, 0
+
+    def _on_pose(self, msg):
+        if self.sent >= self.limit or msg.header.frame_id != messages.WORLD_FRAME:
+            return
+        k = self.tti_clock.index(messages.stamp_ns(msg.header))
+        msg.header.stamp = messages.stamp(self.tti_clock.stamp_ns(k + 1))
+        msg.header.frame_id = 'echo'  # (not heard back as the uav's)
+        self.pub.publish(msg)
+        self.sent += 1
+
+
+def test_a_well_stamped_message_from_an_unannounced_writer_is_rejected(ros_domain_id):
+    echoes = []
+
+    def before_spin(nodes, context):
+        echoes.append(Echo(context, nodes['uav'].tti_clock, 50))
+        return echoes
+
+    run = _run(ros_domain_id, {'tolerated_publishers': ['echo']}, EPISODES,
+               before_spin=before_spin)
+    assert echoes[0].sent == 50
+    assert set(run.exit_codes.values()) == {0}, (run.exit_codes, _clock_reason(run))
+    scenario = load_scenario(None, OVERRIDES)
+    assert first_difference(run.records, reference_records(
+        scenario, PController(scenario), EPISODES)) is None
+    for role in ('bs_agent', 'channel'):
+        counts = run.nodes[role].accounting['uav_pose']
+        assert counts['accepted'] == EPISODES * 20, (role, counts)
+        # every echo that reached it is refused by its writer, whatever its timing
+        assert counts['foreign'] == counts['rejected'] >= 1, (role, counts)
+
+
+def test_a_forged_aborted_does_not_stop_the_run_and_the_clock_names_it(ros_domain_id):
+    forgers = []
+
+    def on_spin(nodes, executor):
+        if not forgers and len(nodes['metrics'].records) >= 10:
+            forgers.append(OneShot(nodes['uav'].context, 'forger', 'status', DiagnosticArray))
+            executor.add_node(forgers[0])
+        elif forgers and not forgers[0].sent and \
+                forgers[0].pub.get_subscription_count() >= len(protocol.PARTICIPANTS) + 1:
+            forgers[0].pub.publish(messages.diagnostic_array(
+                nodes['uav'].tti_clock.stamp_ns(0), protocol.CLOCK, 'aborted: forged', {}))
+            forgers[0].sent += 1
+
+    try:
+        run = _run(ros_domain_id, {'tolerated_publishers': ['forger']}, EPISODES * 10,
+                   on_spin=on_spin)
+    finally:
+        for node in forgers:
+            node.destroy_node()
+    assert forgers and forgers[0].sent == 1
+    assert set(run.exit_codes.values()) == {0}, (run.exit_codes, _clock_reason(run))
+    assert len(run.records) == EPISODES * 10 * 20
+    for role in protocol.PARTICIPANTS:
+        counts = run.nodes[role].accounting['status']
+        assert counts == {'accepted': 2, 'rejected': 1, 'foreign': 1}, (role, counts)
+    clock = run.nodes['sim_clock'].accounting['status']
+    assert clock == {'accepted': 2, 'rejected': 1, 'foreign': 1}, clock

@@ -91,7 +91,8 @@ def test_bag_counts_match_the_message_ledgers(recorded_run):
 
 def test_bag_poses_equal_ttis_jsonl(recorded_run):
     scenario = load_scenario(None, OVERRIDES + ['seed=4'])
-    clock = protocol.TtiClock(scenario.timing.tti_s, scenario.timing.episode_ttis)
+    clock = protocol.TtiClock(scenario.timing.tti_s, scenario.timing.episode_ttis,
+                              protocol.RUN_EPOCH_NS)
     records = {(r['episode'], r['tti']): r for r in read_records(recorded_run)}
     # the pose topics by their keys in TOPICS: the UAV's and the target's pose at TTI start
     geometry = scenario.geometry

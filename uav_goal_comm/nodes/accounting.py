@@ -23,13 +23,20 @@ AUDITED = ('done', 'uav_pose', 'target_odom', 'bs_command', 'channel_command',
 #: name of the DiagnosticStatus that carries a node's ledger on the diagnostics topic
 STATUS_NAME = 'message accounting'
 
+#: counts of a subscription topic: every message delivered is accepted or rejected; the
+#: rejected ones may also be counted by cause (a field present only once it is non-zero):
+#: ``early``, delivered before the run was 'running' and not one of its messages;
+#: ``foreign``, sent by a publisher endpoint the handshake did not announce
+RECEIVED_FIELDS = ('accepted', 'rejected', 'early', 'foreign')
+
 
 def ledger_values(sent: dict[str, int], received: dict[str, dict[str, int]]) -> dict[str, int]:
     """A ledger as flat DiagnosticStatus values: '<topic>.sent' / '.accepted' / '.rejected'."""
     values = {f'{protocol.TOPICS[k].name}.sent': int(n) for k, n in sorted(sent.items())}
     for key, counts in sorted(received.items()):
-        for field in ('accepted', 'rejected'):
-            values[f'{protocol.TOPICS[key].name}.{field}'] = int(counts[field])
+        for field in RECEIVED_FIELDS:
+            if field in counts:
+                values[f'{protocol.TOPICS[key].name}.{field}'] = int(counts[field])
     return values
 
 
@@ -47,7 +54,7 @@ def parse_ledger(values: dict[str, str]) -> dict:
             count = int(text)
         except ValueError:
             count = -1
-        if key is None or field not in ('sent', 'accepted', 'rejected') or count < 0:
+        if key is None or field not in ('sent',) + RECEIVED_FIELDS or count < 0:
             raise ValueError(f'malformed accounting entry {name!r}: {text!r}')
         if field == 'sent':
             sent[key] = count

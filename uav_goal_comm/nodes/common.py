@@ -20,6 +20,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Header
@@ -45,6 +46,15 @@ WATCHDOG_PERIOD_S = 0.05
 #: clock on /clock); the silence that counts as death is the parameter liveness_timeout_s
 HEARTBEAT_PERIOD_S = 0.25
 
+
+#: the input topics a participant holds until the run is 'running': a legitimate message of
+#: TTI 0 may arrive before the status (it comes from another writer), so they are judged on
+#: 'running', against the t0 it announces; anything sent before the start is then rejected
+#: and counted as ``early`` (a bare PoseStamped() names no TTI of the run)
+HELD_BEFORE_START = tuple(k for k in accounting.AUDITED if k != 'done')
+#: messages held per topic before the start, at most (a legitimate publisher sends at most
+#: protocol.TARGET_LEAD_TTIS before this node hears 'running'); more are rejected at once
+EARLY_HOLD = 64
 
 #: start of the log line with the process CPU time a node used during the run (bench_ros)
 CPU_LINE = 'process CPU time during the run:'
@@ -99,6 +109,8 @@ class SimNode(Node):
         self.sent_counts: dict[str, int] = {}  # publisher topic key -> messages sent
         self._publishers_by_key = {}
         self._subscriptions_by_key = {}
+        #: publisher topic key -> this node's own readers of it (not peers to wait for)
+        self.own_readers: dict[str, int] = {}
         scenario_file = self.param('scenario_file', '', 'scenario YAML merged over the '
                                    "packaged config/scenario.yaml ('' = the packaged one)",
                                    read_only=True)
@@ -206,7 +218,7 @@ class SimNode(Node):
         missing = []
         for key in self._publishers_by_key:
             # + the recorder (it subscribes to every topic) and other announced observers
-            count = publishes.get(key, 0) + self.extra_subscribers
+            count = publishes.get(key, 0) + self.extra_subscribers + self.own_readers.get(key, 0)
             if key != 'ready':
                 count += self.observer_subscribers
             if count:
@@ -225,9 +237,13 @@ class SimNode(Node):
     def accept(self, key: str) -> None:
         self.accounting[key]['accepted'] += 1
 
-    def reject(self, key: str, reason: str) -> None:
-        """Count and log (throttled) a rejected message; the node keeps running."""
-        self.accounting[key]['rejected'] += 1
+    def reject(self, key: str, reason: str, cause: str = '') -> None:
+        """Count and log (throttled) a rejected message; the node keeps running. ``cause``
+        (one of accounting.RECEIVED_FIELDS after 'rejected') is counted as well."""
+        counts = self.accounting[key]
+        counts['rejected'] += 1
+        if cause:
+            counts[cause] = counts.get(cause, 0) + 1
         self.get_logger().warning(
             f'rejected a message on {protocol.TOPICS[key].name} '
             f'({self.accounting[key]["rejected"]} so far): {reason}',
@@ -290,6 +306,15 @@ class Participant(SimNode):
         self.clock_identity: tuple[str, str] | None = None  # (namespace, name), from it too
         self.tolerated_publishers: tuple[str, ...] = ()  # node names the clock lets through
         self.progress_k = 0  # the TTI this node works on next (all before it are consumed)
+        self._held: list[tuple] = []  # (topic key, message, publication) before 'running'
+        self._held_per_key: dict[str, int] = {}
+        self._inputs: dict[str, object] = {}  # key -> the node's callback
+        self._replaying = False  # the held messages are being judged
+        #: the writer's number of the message being handled (see ``subscription``)
+        self.publication: int | None = None
+        #: topic key -> the TTI of its writer's first message (its publication 1)
+        self.first_tti: dict[str, int] = {}
+        self._status_publication = 0  # the number of the clock's last status accepted
         self.ready_pub = self.publisher('ready', Header, messages.OBSERVER_QOS)
         self.done_pub = self.publisher('done', Header)
         self.subscription('status', DiagnosticArray, self._on_status)
@@ -319,6 +344,80 @@ class Participant(SimNode):
             self.accept('clock')
             original(msg)
         sub.callback = guarded
+
+    # inputs: the writer of each message, and what comes before the start ---------------
+
+    def subscription(self, key: str, msg_type, callback, qos=messages.LOCKSTEP_QOS,
+                     raw: bool = False):
+        """Every input of a participant also gets its message info: ``self.publication`` is
+        the number its writer gave the message being handled (1, 2, ...; None if the rmw
+        numbers none), which the writer check of ``_offer`` and ``status_problem`` use. The
+        lock-step inputs (HELD_BEFORE_START) are held until the run is 'running'."""
+        held = key in HELD_BEFORE_START
+
+        def deliver(msg, info=None):
+            # the EventsExecutor of rclpy 7.1.6 hands a WithMessageInfo callback the (message,
+            # info) pair as one argument, the other executors two arguments
+            if info is None and type(msg) is tuple:
+                msg, info = msg
+            publication = info['publication_sequence_number'] if info is not None else None
+            if held and not self.started:
+                self._hold(key, msg, publication)
+                return
+            self.publication = publication
+            callback(msg)
+        self._inputs[key] = callback
+        sub = super().subscription(key, msg_type, deliver, qos, raw)
+        with_message_info(sub)
+        return sub
+
+    def _hold(self, key: str, msg, publication) -> None:
+        held = self._held_per_key.get(key, 0)
+        if held >= EARLY_HOLD:
+            self.reject(key, f'delivered before the run is running, with {held} others '
+                        'held already', 'early')
+            return
+        self._held_per_key[key] = held + 1
+        self._held.append((key, msg, publication))
+
+    def _release_held(self) -> None:
+        """'running' is in: judge what was held, in the order it came, as if it came now;
+        what the run did not send is rejected and counted as early."""
+        held, self._held = self._held, []
+        self._replaying = True
+        try:
+            for key, msg, publication in held:
+                if self.finished.done():
+                    break
+                self.publication = publication
+                self._inputs[key](msg)
+        finally:
+            self._replaying = False
+
+    def _count_unreleased(self) -> None:
+        """The run ends without having started: whatever was held is early."""
+        for key, _, _ in self._held:
+            self.reject(key, 'delivered before the run, which never started', 'early')
+        self._held = []
+
+    def finish(self, exit_code: int, reason: str = '') -> None:
+        if not self.started and not self.finished.done():
+            self._count_unreleased()
+        super().finish(exit_code, reason)
+
+    def reject(self, key: str, reason: str, cause: str = '') -> None:
+        if self._replaying and cause != 'early':  # (held, then judged on 'running')
+            counts = self.accounting[key]
+            counts['early'] = counts.get('early', 0) + 1
+            reason = f'delivered before the run was running: {reason}'
+        super().reject(key, reason, cause)
+
+    def _publishers_on(self, key: str) -> str:
+        """'; publishers on <topic> now: ...' (who may have sent it), for a log line."""
+        topic = self.resolve_topic_name(protocol.TOPICS[key].name)
+        names = [f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                 for i in self.get_publishers_info_by_topic(topic)]
+        return f'; publishers on {topic} now: {names}'
 
     def _on_clock_pulse(self, msg) -> None:
         self._clock_heard_s = time.monotonic()
@@ -361,6 +460,15 @@ class Participant(SimNode):
         return self._offer(key, k, value)
 
     def _offer(self, key: str, k: int, value) -> int | None:
+        # the announced writer of a lock-step topic sends one message per TTI from its first
+        # one: TTI k is its publication k - first + 1, whatever else anyone sends
+        publication = self.publication
+        if publication is not None and publication != k - self.first_tti.get(key, 0) + 1:
+            self.reject(key, f'a publisher the handshake did not announce: TTI {k} as its '
+                        f'publication {publication}, the announced one numbers it '
+                        f'{k - self.first_tti.get(key, 0) + 1}{self._publishers_on(key)}',
+                        'foreign')
+            return None
         problem = self.inbox.offer(key, k, value)
         if problem:
             self.reject(key, problem)
@@ -408,77 +516,110 @@ class Participant(SimNode):
                         f'liveness_timeout_s = {self.liveness_timeout_s} s: killed or hung? '
                         'stopping')
 
+    # sim/status: only from the clock ---------------------------------------------------
+
     def _on_status(self, msg: DiagnosticArray) -> None:
-        try:
-            status = msg.status[0]
-        except IndexError:
-            self.reject('status', 'empty DiagnosticArray')
+        problem, cause = self.status_problem(msg)
+        if problem:
+            text = msg.status[0].message if msg.status else ''
+            self.reject('status', f'status {text[:60]!r} refused: {problem}', cause)
             return
-        text = status.message
+        self.accept('status')
+        self._status_publication = self.publication or self._status_publication + 1
+        status = msg.status[0]
+        if status.message == 'running':
+            self._on_running(messages.diagnostic_values(msg, protocol.CLOCK))
+        elif status.message == 'finished':
+            self.finish(0, f'run finished: {status.values and status.values[0].value}')
+        else:  # aborted
+            self.finish(EXIT_ABORTED, f'run {status.message}')
+
+    def status_problem(self, msg: DiagnosticArray) -> tuple[str, str]:
+        """Why a sim/status message is not the clock's next status of this run, and the
+        cause to count ('foreign' or ''); ('', '') if it is. The one acceptance function of
+        sim/status, for every kind of status.
+
+        Per message: the clock's status writer numbers its messages 1, 2, ... and this node
+        matched it before the start, so it hears every one: a message numbered otherwise is
+        another writer's (a ``ros2 topic pub --once`` is always number 1; the clock's
+        'running' is 1, so anything after it is 2 or more), however briefly its publisher
+        existed. Per kind: 'running' once, with valid values, from the node it names;
+        'finished' only after this node's last TTI and stamped with it; for both, sim/status
+        must have no publisher but the clock (and the node names it tolerates) when they
+        come, as a second writer could have sent a message numbered right."""
+        publication = self.publication
+        if publication is not None and publication != self._status_publication + 1:
+            return (f"not the clock's next status: publication {publication} of its writer, "
+                    f"the clock's next is {self._status_publication + 1}"
+                    f'{self._publishers_on("status")}', 'foreign')
+        if not msg.status:
+            return 'empty DiagnosticArray', ''
+        text = msg.status[0].message
         if text == 'running':
             if self.started:  # a replay must not restart anything
-                self.reject('status', 'repeated running status')
-                return
+                return 'repeated running status', ''
             try:
                 values = messages.diagnostic_values(msg, protocol.CLOCK)
-                total = int(values['ttis'])
-                clock_identity = (values['namespace'], values['node'])
-                tolerated = tuple(t for t in values.get('tolerated', '').split(',') if t)
+                int(values['ttis'])
+                protocol.TtiClock(self.scenario.timing.tti_s, 1).start(int(values['t0_ns']))
+                clock = (values['namespace'], values['node'])
             except (KeyError, ValueError) as exc:
-                self.reject('status', f'running status without a valid ttis value: {exc}')
-                return
-            self.accept('status')
-            self.started = True
-            self.total_ttis = total
-            self.clock_identity = clock_identity
-            self.tolerated_publishers = tolerated
-            self._clock_heard_s = time.monotonic()
-            self.mark_run_start()
-            self.on_start()
-            if self.progress_k == total:  # (its inputs came before the status)
-                self._done()
-        elif text == 'finished':
-            problem = self._forged_finished(msg)
-            if problem:
-                self.reject('status', f'finished status refused: {problem}')
-                return
-            self.accept('status')
-            self.finish(0, f'run finished: {status.values and status.values[0].value}')
-        elif text.startswith('aborted'):
-            self.accept('status')
-            self.finish(EXIT_ABORTED, f'run {text}')
-        else:
-            self.reject('status', f'unknown status {text[:60]!r}')
+                return f'running status without valid ttis / t0_ns / node values: {exc}', ''
+            return self._status_publishers_problem(clock, _names(values.get('tolerated', ''))), ''
+        if text == 'finished':
+            if not self.started:
+                return 'the run has not started', ''
+            if self.progress_k != self.total_ttis:
+                return f'this node is at TTI {self.progress_k} of {self.total_ttis}', ''
+            last_ns = self.tti_clock.stamp_ns(self.total_ttis - 1)
+            if messages.stamp_ns(msg.header) != last_ns:
+                return (f'stamped {messages.stamp_ns(msg.header)} ns, not the last TTI '
+                        f'({last_ns} ns)'), ''
+            return self._status_publishers_problem(self.clock_identity,
+                                                   self.tolerated_publishers), ''
+        if text.startswith('aborted'):
+            return '', ''
+        return f'unknown status {text[:60]!r}', ''
 
-    def _forged_finished(self, msg: DiagnosticArray) -> str:
-        """Why a 'finished' status cannot be the clock's end of this run ('' if it can be):
-        it must come after this node's last TTI, be stamped with the run's last TTI, and
-        sim/status must have no publisher but the clock that announced the start (and the
-        node names it tolerates). rclpy tells a callback nothing of the sender: the graph is
-        the only proxy for its identity."""
-        if not self.started:
-            return 'the run has not started'
-        if self.progress_k != self.total_ttis:
-            return f'this node is at TTI {self.progress_k} of {self.total_ttis}'
-        last_ns = self.tti_clock.stamp_ns(self.total_ttis - 1)
-        if messages.stamp_ns(msg.header) != last_ns:
-            return (f'stamped {messages.stamp_ns(msg.header)} ns, not the last TTI '
-                    f'({last_ns} ns)')
+    def _status_publishers_problem(self, clock: tuple[str, str], tolerated) -> str:
+        """'' if sim/status has no publisher but ``clock`` (namespace, node) and the node
+        names ``tolerated``; else what it has."""
         topic = self.resolve_topic_name(protocol.TOPICS['status'].name)
         publishers = [(i.node_namespace, i.node_name)
                       for i in self.get_publishers_info_by_topic(topic)
-                      if i.node_name not in self.tolerated_publishers]
+                      if i.node_name not in tolerated]
         if len(publishers) == 1 and publishers[0][1] == protocol.UNKNOWN_NODE_NAME:
             # one endpoint whose node name rmw has not resolved (seen at the end of a run):
             # the one publisher there is, the clock's; a forger would make it two
-            publishers = [self.clock_identity]
-        if publishers != [self.clock_identity]:
-            return (f'{topic} has publishers {publishers}, not only the clock that started '
-                    f'the run {self.clock_identity}')
+            return ''
+        if publishers != [clock]:
+            return f'{topic} has publishers {publishers}, not only the clock {clock}'
         return ''
+
+    def _on_running(self, values: dict[str, str]) -> None:
+        self.started = True
+        self.total_ttis = int(values['ttis'])
+        self.tti_clock.start(int(values['t0_ns']))
+        self.clock_identity = (values['namespace'], values['node'])
+        self.tolerated_publishers = _names(values.get('tolerated', ''))
+        self._clock_heard_s = time.monotonic()
+        self.mark_run_start()
+        self.on_start()
+        self._release_held()
 
     def on_start(self) -> None:
         """Hook: the clock announced the start of the run."""
+
+
+def _names(text: str) -> tuple[str, ...]:
+    """The node names of a comma-separated list."""
+    return tuple(t for t in text.split(',') if t)
+
+
+def with_message_info(sub) -> None:
+    """Have the executors hand ``sub``'s callback the message info as well (the callback
+    takes the message, and the info as an optional second argument or in a pair)."""
+    sub._callback_type = Subscription.CallbackType.WithMessageInfo
 
 
 def log_startup_error(role: str, exc: Exception) -> None:

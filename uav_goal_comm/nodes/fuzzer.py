@@ -117,6 +117,7 @@ class FuzzerNode(SimNode):
         episodes = self.param('episodes', 0, "the run's episodes (0 = unknown: fuzz to the "
                               'end, without a margin)', low=0, high=10 ** 9, read_only=True)
         self.total_ttis = episodes * self.scenario.timing.episode_ttis or None
+        self.tti_clock.start(protocol.RUN_EPOCH_NS)  # the documented t0 of every run
         self.sent: dict[str, Counter] = defaultdict(Counter)  # topic key -> kind -> count
         self.type_confusion_matched = 0
         self.legit: dict[str, list[tuple[int, bytes]]] = defaultdict(list)
@@ -161,8 +162,9 @@ class FuzzerNode(SimNode):
                                      lambda raw, key=key: self._observe(key, raw), qos,
                                      raw=True)
         # the start status the clock sent before this node listened (it is deterministic)
-        running = messages.diagnostic_array(0, protocol.CLOCK, 'running',
-                                            {'ttis': self.total_ttis or 0})
+        running = messages.diagnostic_array(self.tti_clock.stamp_ns(0), protocol.CLOCK,
+                                            'running', {'ttis': self.total_ttis or 0,
+                                                        't0_ns': self.tti_clock.t0_ns})
         if self.total_ttis:
             self.legit['status'].append((0, serialize_message(running)))
         # another message type under an input topic's name, from a second DDS participant
@@ -343,7 +345,8 @@ class FuzzerNode(SimNode):
                 role = protocol.PARTICIPANTS[int(rng.integers(len(protocol.PARTICIPANTS)))]
             return messages.header(ns, frame_id=role)
         if key == 'metrics_tti':
-            episode, n = self.tti_clock.split(max(ns, 0) // self.tti_clock.tti_ns)
+            episode, n = self.tti_clock.split(
+                max(ns - self.tti_clock.t0_ns, 0) // self.tti_clock.tti_ns)
             values = {'episode': episode, 'tti': n}
             if malformed:
                 choice = int(rng.integers(3))

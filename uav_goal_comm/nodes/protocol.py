@@ -1,8 +1,11 @@
 """The lock-step protocol of the ROS 2 graph, without rclpy (plain functions, plain tests).
 
 Time base. TTI k of a run (k = 0, 1, ... over all episodes; episode e = k // N, index in the
-episode n = k % N) starts at sim time t_k = k T. Every message that belongs to TTI k carries
-t_k in its header stamp, so a stamp alone names the episode and the TTI.
+episode n = k % N) starts at sim time t_k = t_0 + k T. Every message that belongs to TTI k
+carries t_k in its header stamp, so a stamp alone names the episode and the TTI. t_0 is
+RUN_EPOCH_NS, announced by the clock in its 'running' status (the participants know no t_0,
+hence no TTI, before it): not the zero time, so a default-stamped message (a bare
+``PoseStamped()``) names no TTI, and fixed, so the same seed gives the same stamps run to run.
 
 A causal lock-step: no barrier per TTI. Each node acts as soon as its inputs of the TTI are
 in (each arrow is one RELIABLE/KEEP_ALL topic):
@@ -44,6 +47,13 @@ CLOCK = 'sim_clock'
 PARTICIPANTS = ('bs_agent', 'channel', 'uav', 'target', 'metrics')
 
 NS_PER_S = 1_000_000_000
+
+#: t_0 of every run, ns: 2000-01-01T00:00:00Z as ROS time (946,684,800 s). Not 0 (a default
+#: stamp), far from the wall time a `header: auto` stamp gets today, and it leaves 2^31 s -
+#: t_0 (about 38 years of sim time) before a stamp's int32 seconds overflow
+RUN_EPOCH_NS = 946_684_800 * NS_PER_S
+#: the largest stamp a header can carry (builtin_interfaces/Time: int32 seconds)
+MAX_STAMP_NS = (2 ** 31 - 1) * NS_PER_S + NS_PER_S - 1
 
 #: how many TTIs the target (which depends on nothing) may publish ahead of the last TTI the
 #: metrics node closed; bounds every KEEP_ALL queue of the graph. A protocol setting, not a
@@ -149,25 +159,53 @@ def expected_matches(role: str) -> tuple[dict[str, int], dict[str, int]]:
 
 
 class TtiClock:
-    """Conversions between the run's TTI index k, (episode, n) and stamps in nanoseconds."""
+    """Conversions between the run's TTI index k, (episode, n) and stamps in nanoseconds.
 
-    def __init__(self, tti_s: float, episode_ttis: int):
+    ``t0_ns``: the stamp of TTI 0 (None until the run announced it: then no stamp names a
+    TTI, and ``stamp_ns`` raises)."""
+
+    def __init__(self, tti_s: float, episode_ttis: int, t0_ns: int | None = None):
         tti_ns = round(tti_s * NS_PER_S)
         if tti_ns < 1 or not math.isclose(tti_ns, tti_s * NS_PER_S, rel_tol=1e-9, abs_tol=0):
             raise ValueError(f'timing.tti_s = {tti_s!r} s is not a whole number of nanoseconds; '
                              f'header stamps could not name TTIs exactly')
         self.tti_ns = tti_ns
         self.episode_ttis = int(episode_ttis)
+        self.t0_ns = None
+        if t0_ns is not None:
+            self.start(t0_ns)
+
+    def start(self, t0_ns: int) -> None:
+        """TTI 0 is stamped ``t0_ns`` (ValueError unless it is an int in 0..MAX_STAMP_NS)."""
+        if isinstance(t0_ns, bool) or not isinstance(t0_ns, int) or \
+                not 0 <= t0_ns <= MAX_STAMP_NS:
+            raise ValueError(f't0 {t0_ns!r} ns is not a stamp (an integer in 0..{MAX_STAMP_NS})')
+        self.t0_ns = t0_ns
+
+    def last_stamp_ns(self, ttis: int) -> int:
+        """Stamp of the end of a run of ``ttis`` TTIs (its last /clock); ValueError if a
+        header cannot carry it."""
+        ns = self.stamp_ns(ttis)
+        if ns > MAX_STAMP_NS:
+            raise ValueError(f'{ttis} TTIs of {self.tti_ns} ns from t0 = {self.t0_ns} ns end at '
+                             f'{ns} ns, past the largest header stamp ({MAX_STAMP_NS} ns)')
+        return ns
 
     def stamp_ns(self, k: int) -> int:
-        return k * self.tti_ns
+        if self.t0_ns is None:
+            raise ValueError('no t0 yet: the run has not started')
+        return self.t0_ns + k * self.tti_ns
 
     def index(self, stamp_ns: int) -> int:
-        """The TTI k a stamp names; ValueError if it names none (not on the TTI grid)."""
-        if stamp_ns < 0 or stamp_ns % self.tti_ns:
-            raise ValueError(f'stamp {stamp_ns} ns is not the start of a TTI '
-                             f'(a multiple of {self.tti_ns} ns)')
-        return stamp_ns // self.tti_ns
+        """The TTI k a stamp names; ValueError if it names none (before t0, not on the TTI
+        grid, or no t0 yet)."""
+        if self.t0_ns is None:
+            raise ValueError(f'stamp {stamp_ns} ns before the run has started (no t0 yet)')
+        offset = stamp_ns - self.t0_ns
+        if offset < 0 or offset % self.tti_ns:
+            raise ValueError(f'stamp {stamp_ns} ns is not the start of a TTI of this run '
+                             f'(t0 + k * {self.tti_ns} ns, t0 = {self.t0_ns} ns)')
+        return offset // self.tti_ns
 
     def split(self, k: int) -> tuple[int, int]:
         """(episode, n) of TTI k."""

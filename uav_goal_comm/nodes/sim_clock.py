@@ -31,8 +31,10 @@ from .common import EXIT_ABORTED
 from .common import HEARTBEAT_PERIOD_S
 from .common import run_node
 from .common import SimNode
+from .common import StartupError
 from .common import steady_clock
 from .common import WATCHDOG_PERIOD_S
+from .common import with_message_info
 
 #: how often the graph is searched for vanished participants, s (wall)
 PRESENCE_CHECK_PERIOD_S = 0.5
@@ -55,11 +57,14 @@ class SimClockNode(SimNode):
             "publish on the guarded topics beside the announced nodes (a test's fuzzer); any "
             'other extra publisher refuses or aborts the run'))
         self.total_ttis = self.episodes * self.scenario.timing.episode_ttis
+        self._set_t0()
         self.clock_pub = self.create_publisher(Clock, protocol.TOPICS['clock'].name,
                                                messages.CLOCK_QOS)
         self.status_pub = self.publisher('status', DiagnosticArray)
         self.subscription('ready', Header, self._on_ready, messages.OBSERVER_QOS)
         self.subscription('done', Header, self._on_done)
+        self._statuses_sent: list[str] = []  # the text of each status this node published
+        self._watch_status()
         self.ready: dict[str, protocol.ReadyInfo] = {}
         self.started = False
         self.k = -1  # the slowest participant's progress (the TTI it works on next)
@@ -76,6 +81,15 @@ class SimClockNode(SimNode):
         self._unsettled_since: float | None = None  # an endpoint's node name is not known yet
         self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog, clock=steady_clock())
 
+    def _set_t0(self) -> None:
+        """TTI 0 is stamped protocol.RUN_EPOCH_NS (announced in 'running'); the run's last
+        stamp must fit a header."""
+        self.tti_clock.start(protocol.RUN_EPOCH_NS)
+        try:
+            self.tti_clock.last_stamp_ns(self.total_ttis)
+        except ValueError as exc:
+            raise StartupError(f'parameter episodes = {self.episodes}: {exc}') from None
+
     # start ----------------------------------------------------------------------------
 
     def _on_ready(self, msg: Header) -> None:
@@ -89,6 +103,12 @@ class SimClockNode(SimNode):
             if info._replace(waiting='') != joined._replace(waiting=''):
                 self.reject('ready', f'heartbeat {info} does not match the {info.role} '
                             f'that joined the run ({joined.namespace}/{joined.node_name})')
+                return
+            if messages.stamp_ns(msg) == 0:
+                # its last announcement before it heard 'running' (those have no stamp: a
+                # participant knows no t0 before it): alive, no progress yet
+                self.accept('ready')
+                self.last_heard[info.role] = time.monotonic()
                 return
             try:
                 k = self.tti_clock.index(messages.stamp_ns(msg))
@@ -127,12 +147,12 @@ class SimClockNode(SimNode):
         self.progress = {role: 0 for role in protocol.PARTICIPANTS}
         self.k = 0
         self._progress_s = self._pulse_s = self.started_wall_s
-        self.clock_pub.publish(Clock(clock=messages.stamp(0)))
+        self.clock_pub.publish(Clock(clock=messages.stamp(self.tti_clock.stamp_ns(0))))
         # with the clock's identity (and the tolerated node names): a participant accepts
         # 'finished' only when sim/status has no other publisher
         self.status_pub.publish(self._status('running', {
-            'ttis': self.total_ttis, 'node': self.get_name(), 'namespace': self.get_namespace(),
-            'tolerated': ','.join(self.tolerated)}))
+            'ttis': self.total_ttis, 't0_ns': self.tti_clock.t0_ns, 'node': self.get_name(),
+            'namespace': self.get_namespace(), 'tolerated': ','.join(self.tolerated)}))
 
     # the end ---------------------------------------------------------------------------
 
@@ -208,7 +228,39 @@ class SimClockNode(SimNode):
         except OSError as exc:
             self.get_logger().error(f'cannot write the partial summary: {exc}')
 
+    # forged statuses -------------------------------------------------------------------
+
+    def _watch_status(self) -> None:
+        """The clock hears sim/status too (its own reader, counted in ``own_readers``): a
+        status that is not one it sent (by its writer's number and text) is forged; it is
+        counted and its publisher named. It changes nothing: the participants refuse it."""
+        self.own_readers['status'] = 1
+
+        def deliver(msg, info=None):
+            if info is None and type(msg) is tuple:
+                msg, info = msg
+            self._on_status_heard(msg, info['publication_sequence_number'] if info else None)
+        with_message_info(self.subscription('status', DiagnosticArray, deliver))
+
+    def _on_status_heard(self, msg: DiagnosticArray, publication: int | None) -> None:
+        text = msg.status[0].message if msg.status else ''
+        if publication is None or (1 <= publication <= len(self._statuses_sent) and
+                                   self._statuses_sent[publication - 1] == text):
+            self.accept('status')  # its own (an rmw without numbers: nothing to tell)
+            return
+        topic = self.resolve_topic_name(protocol.TOPICS['status'].name)
+        others = [f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                  for i in self.get_publishers_info_by_topic(topic)
+                  if (i.node_namespace, i.node_name) != self.identity(self.role)]
+        self.reject('status', f'forged status {text[:60]!r} (publication {publication} of a '
+                    f"writer that is not this node's) from "
+                    f'{others or "a publisher already gone"}', 'foreign')
+        self.get_logger().error(f'a publisher the handshake did not announce sent a status on '
+                                f'{topic}: {text[:60]!r}; publishers there now besides this '
+                                f'node: {others or "none (it is gone)"}')
+
     def _status(self, message: str, values: dict, level=DiagnosticStatus.OK) -> DiagnosticArray:
+        self._statuses_sent.append(message)
         return messages.diagnostic_array(self.tti_clock.stamp_ns(max(self.k, 0)), 'sim_clock',
                                          message, values, level)
 
