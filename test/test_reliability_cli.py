@@ -48,8 +48,8 @@ def _run_all(env, out, episodes, *extra):
 
 
 def _ros2(env, *args):
-    return subprocess.Popen([str(ROS2), *args], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen([str(ROS2), *args], cwd=ROOT, env=dict(env, PYTHONUNBUFFERED='1'),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
 def _pub_once(env, node_name, topic, type_name, values, subscribers):
@@ -109,6 +109,10 @@ def test_a_pose_published_before_the_start_changes_nothing(tmp_path, ros_domain_
     # a default PoseStamped() (stamp 0), as soon as bs_agent and channel subscribe
     pub = _pub_once(env, 'early_pose', '/uav/pose', 'geometry_msgs/msg/PoseStamped', '{}', 2)
     try:
+        # its publisher exists (it says so once it waits) before the nodes do
+        deadline = time.monotonic() + 120
+        while 'Waiting for at least' not in pub.stdout.readline():
+            assert pub.poll() is None and time.monotonic() < deadline, pub.communicate()
         # tolerated: the clock would refuse to start if it were still in the graph then
         code, text = _finish(_run_all(env, tmp_path, 20, '--tolerate', 'early_pose'))
         pub_code, pub_text = _finish(pub, 120)
@@ -175,7 +179,7 @@ def test_a_once_publisher_during_the_run_is_named_or_changes_nothing(tmp_path, r
         _wait_for_ttis(tmp_path, run, 20)
         pub = _pub_once(env, 'oneshot', '/uav/pose', 'geometry_msgs/msg/PoseStamped',
                         f'{{header: {{stamp: {{sec: {protocol.RUN_EPOCH_NS // protocol.NS_PER_S}'
-                        '}}}, pose: {position: {x: 5.0}}}', 1)
+                        '}}, pose: {position: {x: 5.0}}}', 1)
         pub_code, pub_text = _finish(pub, 180)
         code, text = _finish(run)
     finally:

@@ -255,9 +255,10 @@ class SimClockNode(SimNode):
         self.reject('status', f'forged status {text[:60]!r} (publication {publication} of a '
                     f"writer that is not this node's) from "
                     f'{others or "a publisher already gone"}', 'foreign')
-        self.get_logger().error(f'a publisher the handshake did not announce sent a status on '
-                                f'{topic}: {text[:60]!r}; publishers there now besides this '
-                                f'node: {others or "none (it is gone)"}')
+        self.get_logger().error(f'forged status {text[:60]!r} on {topic}, from a publisher '
+                                'the handshake did not announce (refused by the '
+                                'participants); publishers there now besides this node: '
+                                f'{others or "none (it is gone)"}')
 
     def _status(self, message: str, values: dict, level=DiagnosticStatus.OK) -> DiagnosticArray:
         self._statuses_sent.append(message)
