@@ -2,6 +2,8 @@
 the run before the start and aborts it during the run, naming node, namespace and topic; a
 forged 'finished' status is refused by every participant."""
 
+import time
+
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 import pytest
@@ -159,19 +161,20 @@ def test_inputs_before_the_start_are_ignored_and_counted(ros_domain_id):
     shots = []
 
     def before_spin(nodes, context):
-        shots.append(OneShot(context, 'early', 'uav_pose', PoseStamped))
+        # nothing spins yet, so the run cannot start; DDS matches on its own threads
+        shot = OneShot(context, 'early', 'uav_pose', PoseStamped)
+        shots.append(shot)
+        deadline = time.monotonic() + 60
+        while shot.pub.get_subscription_count() < 2:
+            assert time.monotonic() < deadline, 'bs_agent and channel did not match'
+            time.sleep(0.05)
+        shot.pub.publish(PoseStamped())
+        shot.sent += 1
         return shots
-
-    def on_spin(nodes, executor):
-        shot = shots[0]
-        if not shot.sent and shot.pub.get_subscription_count() >= 2:
-            assert not nodes['sim_clock'].started
-            shot.pub.publish(PoseStamped())
-            shot.sent += 1
 
     # tolerated: the clock would otherwise refuse to start while it is still in the graph
     run = _run(ros_domain_id, {'tolerated_publishers': ['early']}, EPISODES,
-               before_spin=before_spin, on_spin=on_spin)
+               before_spin=before_spin)
     assert shots[0].sent == 1
     assert set(run.exit_codes.values()) == {0}, (run.exit_codes, _clock_reason(run))
     scenario = load_scenario(None, OVERRIDES)
