@@ -25,10 +25,16 @@ LONG_EPISODES = 10 ** 4
 EPISODES = 20
 
 
-def _run(domain_id, clock=None, episodes=LONG_EPISODES, **kwargs):
-    return run_in_process({'scenario_overrides': OVERRIDES, 'start_timeout_s': 30.0},
+def _run(domain_id, clock=None, episodes=LONG_EPISODES, liveness_timeout_s=3.0, **kwargs):
+    return run_in_process({'scenario_overrides': OVERRIDES, 'start_timeout_s': 30.0,
+                           'liveness_timeout_s': liveness_timeout_s},
                           {'sim_clock': {'episodes': episodes} | (clock or {})},
                           domain_id=domain_id, timeout_s=120.0, **kwargs)
+
+
+#: for the cases that must end in a complete run: a process starved for seconds on a loaded
+#: machine must not pass for a dead one (liveness is not what they test)
+PATIENT_S = 30.0
 
 
 def _pose_publisher(context, name):
@@ -173,7 +179,7 @@ def test_inputs_before_the_start_are_ignored_and_counted(ros_domain_id):
         return shots
 
     # tolerated: the clock would otherwise refuse to start while it is still in the graph
-    run = _run(ros_domain_id, {'tolerated_publishers': ['early']}, EPISODES,
+    run = _run(ros_domain_id, {'tolerated_publishers': ['early']}, EPISODES, PATIENT_S,
                before_spin=before_spin)
     assert shots[0].sent == 1
     assert set(run.exit_codes.values()) == {0}, (run.exit_codes, _clock_reason(run))
@@ -216,7 +222,7 @@ def test_a_well_stamped_message_from_an_unannounced_writer_is_rejected(ros_domai
         echoes.append(Echo(context, nodes['uav'].tti_clock, 50))
         return echoes
 
-    run = _run(ros_domain_id, {'tolerated_publishers': ['echo']}, EPISODES,
+    run = _run(ros_domain_id, {'tolerated_publishers': ['echo']}, EPISODES, PATIENT_S,
                before_spin=before_spin)
     assert echoes[0].sent == 50
     assert set(run.exit_codes.values()) == {0}, (run.exit_codes, _clock_reason(run))
@@ -245,7 +251,7 @@ def test_a_forged_aborted_does_not_stop_the_run_and_the_clock_names_it(ros_domai
 
     try:
         run = _run(ros_domain_id, {'tolerated_publishers': ['forger']}, EPISODES * 10,
-                   on_spin=on_spin)
+                   PATIENT_S, on_spin=on_spin)
     finally:
         for node in forgers:
             node.destroy_node()
@@ -255,5 +261,5 @@ def test_a_forged_aborted_does_not_stop_the_run_and_the_clock_names_it(ros_domai
     for role in protocol.PARTICIPANTS:
         counts = run.nodes[role].accounting['status']
         assert counts == {'accepted': 2, 'rejected': 1, 'foreign': 1}, (role, counts)
-    clock = run.nodes['sim_clock'].accounting['status']
-    assert clock == {'accepted': 2, 'rejected': 1, 'foreign': 1}, clock
+    clock = run.nodes['sim_clock'].accounting['status']  # (it may stop before it hears its
+    assert clock['rejected'] == clock['foreign'] == 1, clock  # own 'finished')
