@@ -32,14 +32,17 @@ from uav_goal_comm.nodes import protocol
 from uav_goal_comm.nodes.uav import UavNode
 
 
-def _per_call_ns(fn, calls: int, repeats: int) -> float:
-    samples = []
+def _per_call_ns(a, b, calls: int, repeats: int) -> tuple[float, float]:
+    """Medians of ns per call of ``a`` and of ``b``, timed in turns (so that a slow spell of
+    the shared machine falls on both)."""
+    samples = ([], [])
     for _ in range(repeats):
-        start = time.perf_counter_ns()
-        for _ in range(calls):
-            fn()
-        samples.append((time.perf_counter_ns() - start) / calls)
-    return statistics.median(samples)
+        for fn, out in ((a, samples[0]), (b, samples[1])):
+            start = time.perf_counter_ns()
+            for _ in range(calls):
+                fn()
+            out.append((time.perf_counter_ns() - start) / calls)
+    return statistics.median(samples[0]), statistics.median(samples[1])
 
 
 def measure(calls: int, repeats: int) -> dict:
@@ -58,8 +61,8 @@ def measure(calls: int, repeats: int) -> dict:
         info = {'source_timestamp': 0, 'received_timestamp': 0,
                 'publication_sequence_number': 8, 'reception_sequence_number': None}
         pair = (raw, info)
-        wrapped_ns = _per_call_ns(lambda: deliver(pair), calls, repeats)
-        direct_ns = _per_call_ns(lambda: noop(raw), calls, repeats)
+        wrapped_ns, direct_ns = _per_call_ns(lambda: deliver(pair), lambda: noop(raw), calls,
+                                             repeats)
 
         # take_raw on a pose of TTI 7, with and without the writer's number
         node.inbox = protocol.Inbox(('uav_pose',))
@@ -73,8 +76,7 @@ def measure(calls: int, repeats: int) -> dict:
                 if node.take_raw('uav_pose', pose, cdr.POSE_STAMPED, lambda block: block) != 7:
                     raise AssertionError('the pose was not taken')
             return once
-        checked_ns = _per_call_ns(take(8), calls, repeats)
-        unchecked_ns = _per_call_ns(take(None), calls, repeats)
+        checked_ns, unchecked_ns = _per_call_ns(take(8), take(None), calls, repeats)
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
@@ -89,8 +91,8 @@ def measure(calls: int, repeats: int) -> dict:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('--calls', type=int, default=100_000)
-    parser.add_argument('--repeats', type=int, default=7)
+    parser.add_argument('--calls', type=int, default=20_000)
+    parser.add_argument('--repeats', type=int, default=15)
     parser.add_argument('--out', type=Path, default=Path('results/bench_writer_check.json'))
     args = parser.parse_args(argv)
     result = measure(args.calls, args.repeats)
