@@ -26,6 +26,8 @@ RUN_ALL = ROOT / 'launch_scripts' / 'run_all.sh'
 OVERRIDES = ['timing.episode_ttis=20', 'seed=3']
 #: a run that outlasts a CLI call's start-up and discovery (~12,000 TTIs, >= 10 s)
 LONG_EPISODES = 600
+#: a run that outlasts the CLI's discovery of the nodes before the start (4,000 TTIs)
+EPISODES = 200
 
 pytestmark = pytest.mark.skipif(
     not ROS2.exists(), reason='the ROS 2 CLI is not installed in this venv: run '
@@ -113,18 +115,21 @@ def test_a_pose_published_before_the_start_changes_nothing(tmp_path, ros_domain_
         deadline = time.monotonic() + 120
         while 'Waiting for at least' not in pub.stdout.readline():
             assert pub.poll() is None and time.monotonic() < deadline, pub.communicate()
-        # tolerated: the clock would refuse to start if it were still in the graph then
-        code, text = _finish(_run_all(env, tmp_path, 20, '--tolerate', 'early_pose'))
+        # tolerated: the clock would refuse to start if it were still in the graph then.
+        # Long enough for the CLI to discover the nodes on a loaded machine (it once took
+        # longer than a 1-s run): if it only matches after the start, its stamp-0 pose is
+        # rejected all the same, just not as early (the in-process test pins that case)
+        code, text = _finish(_run_all(env, tmp_path, EPISODES, '--tolerate', 'early_pose'))
         pub_code, pub_text = _finish(pub, 120)
     finally:
         _stop(pub)
     assert pub_code == 0, pub_text
     assert code == 0, text
-    assert _unchanged(tmp_path, 20) is None
+    assert _unchanged(tmp_path, EPISODES) is None
     accounting = json.loads((tmp_path / 'summary.json').read_text())['accounting']
     counts = {r: accounting[r]['received']['uav_pose'] for r in ('bs_agent', 'channel')}
     assert sum(c['rejected'] for c in counts.values()) >= 1, counts
-    assert all(c['accepted'] == 20 * 20 for c in counts.values()), counts
+    assert all(c['accepted'] == EPISODES * 20 for c in counts.values()), counts
     print(f'pose before the start: {counts}')
     assert not any('duplicate message' in log for log in _logs(tmp_path).values())
 
