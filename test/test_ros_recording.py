@@ -104,7 +104,8 @@ def pose_checker(recorded_run):
     that topic and stamp carries (the last sub-sample of the TTI before; the start position at
     TTI 0), and the (episode, tti) of the stamp."""
     scenario = load_scenario(None, OVERRIDES + ['seed=4'])
-    clock = protocol.TtiClock(scenario.timing.tti_s, scenario.timing.episode_ttis)
+    clock = protocol.TtiClock(scenario.timing.tti_s, scenario.timing.episode_ttis,
+                              protocol.RUN_EPOCH_NS)
     records = {(r['episode'], r['tti']): r for r in read_records(recorded_run)}
     # the pose topics by their keys in TOPICS: the UAV's and the target's pose at TTI start
     geometry = scenario.geometry
