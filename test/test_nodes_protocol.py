@@ -166,3 +166,21 @@ def test_intruders_are_the_endpoints_the_handshake_did_not_announce():
     assert protocol.intruders({'/uav/pose': [('/', 'fuzzer')]}, allowed, ('fuzzer',)) == []
     assert 'not discovered yet' in protocol.intruder_text(
         ('_NODE_NAMESPACE_UNKNOWN_', protocol.UNKNOWN_NODE_NAME, '/uav/pose'))
+
+
+def test_status_publishers_are_the_clock_and_the_tolerated_ones_resolved_or_not():
+    clock, unknown = ('/', 'sim_clock'), ('_NODE_NAMESPACE_UNKNOWN_', protocol.UNKNOWN_NODE_NAME)
+    fuzzer, forger = ('/', 'fuzzer'), ('/', 'ros2cli_1')
+
+    def ok(endpoints, tolerated=()):
+        return protocol.status_publishers_problem('/sim/status', endpoints, clock,
+                                                  tolerated) == ''
+    assert ok([clock]) and ok([unknown])  # the clock, its name resolved or not yet
+    assert ok([clock, fuzzer], ('fuzzer',)) and ok([clock, unknown], ('fuzzer',))
+    assert ok([unknown, unknown], ('fuzzer',)) and ok([unknown, fuzzer], ('fuzzer',))
+    assert not ok([])  # the status came, its writer is gone
+    assert not ok([clock, forger]) and not ok([clock, unknown])  # one endpoint too many
+    assert not ok([clock, clock])  # a second endpoint under the clock's name
+    assert not ok([unknown, unknown])
+    assert not ok([clock, unknown, unknown], ('fuzzer',))
+    assert not ok([forger, fuzzer], ('fuzzer',))

@@ -609,18 +609,11 @@ class Participant(SimNode):
 
     def _status_publishers_problem(self, clock: tuple[str, str], tolerated) -> str:
         """'' if sim/status has no publisher but ``clock`` (namespace, node) and the node
-        names ``tolerated``; else what it has."""
+        names ``tolerated`` (see protocol.status_publishers_problem); else what it has."""
         topic = self.resolve_topic_name(protocol.TOPICS['status'].name)
-        publishers = [(i.node_namespace, i.node_name)
-                      for i in self.get_publishers_info_by_topic(topic)
-                      if i.node_name not in tolerated]
-        if len(publishers) == 1 and publishers[0][1] == protocol.UNKNOWN_NODE_NAME:
-            # one endpoint whose node name rmw has not resolved (seen at the end of a run):
-            # the one publisher there is, the clock's; a forger would make it two
-            return ''
-        if publishers != [clock]:
-            return f'{topic} has publishers {publishers}, not only the clock {clock}'
-        return ''
+        endpoints = [(i.node_namespace, i.node_name)
+                     for i in self.get_publishers_info_by_topic(topic)]
+        return protocol.status_publishers_problem(topic, endpoints, clock, tolerated)
 
     def _on_running(self, values: dict[str, str]) -> None:
         self.started = True

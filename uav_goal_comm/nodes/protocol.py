@@ -338,3 +338,24 @@ def parse_ready(text: str) -> ReadyInfo:
     if len(parts) != len(ReadyInfo._fields) or parts[0] not in PARTICIPANTS:
         raise ValueError(f'malformed ready message {text!r}')
     return ReadyInfo(*parts)
+
+
+def status_publishers_problem(topic: str, endpoints: list[tuple[str, str]],
+                              clock: tuple[str, str], tolerated=()) -> str:
+    """'' if the (namespace, node) ``endpoints`` publishing on sim/status are the ``clock``
+    and nodes named in ``tolerated``; else what they are.
+
+    rmw may not have resolved a fresh endpoint's node name yet (UNKNOWN_NODE_NAME, seen at
+    the start and the end of runs on a busy machine): an unresolved endpoint is taken for one
+    of the expected publishers not seen under its name (the clock, a tolerated node), never
+    for more of them than are missing; a forger makes one endpoint more than that."""
+    unresolved = sum(1 for _, name in endpoints if name == UNKNOWN_NODE_NAME)
+    named = [e for e in endpoints if e[1] != UNKNOWN_NODE_NAME]
+    publishers = [e for e in named if e[1] not in tolerated]
+    seen = {name for _, name in named}
+    missing = (0 if clock in publishers else 1) + sum(1 for t in set(tolerated)
+                                                      if t not in seen)
+    if (any(e != clock for e in publishers) or publishers.count(clock) > 1
+            or unresolved > missing or (clock not in publishers and not unresolved)):
+        return f'{topic} has publishers {endpoints}, not only the clock {clock}'
+    return ''
