@@ -46,6 +46,44 @@ def test_decode_reads_what_rclpy_wrote_bit_for_bit(frame):
         assert ns == NS and block[:, :3].tolist() == positions
 
 
+@pytest.mark.parametrize('frame', ['', 'world', 'a_longer_frame_name'])
+def test_decode_values_and_put_agree_with_the_numpy_block(frame):
+    """The struct path of the nodes (decode_values, positions, put, put_rows) reads and
+    writes the same float64 as the numpy block, bit for bit, with the same checks."""
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        positions = [_values(rng, 3) for _ in range(10)]
+        msg = messages.pose_array(NS, positions)
+        msg.header.frame_id = frame
+        raw = serialize_message(msg)
+        ns, values = cdr.POSE_ARRAY.decode_values(raw, 'poses', count=10)
+        _, block = cdr.POSE_ARRAY.decode(raw, 'poses', count=10)
+        assert ns == NS and values == tuple(block.ravel().tolist())
+        assert cdr.positions(values, cdr.POSE_ARRAY, 'poses') == positions
+        p, v = _values(rng, 3), _values(rng, 3)
+        msg = messages.odometry(NS, p, v)
+        msg.header.frame_id = frame
+        ns, values = cdr.ODOMETRY.decode_values(serialize_message(msg), 'odom')
+        assert values[:3] == tuple(p) and values[cdr.ODOMETRY_LINEAR] == tuple(v)
+    writer = cdr.POSE_ARRAY.writer(messages.pose_array(0, [(0.0, 0.0, 0.0)] * 10))
+    writer.put_rows([tuple(row) for row in positions])
+    msg = deserialize_message(writer.bytes(NS), PoseArray)
+    assert messages.pose_array_positions(msg, 10, 'x').tolist() == positions
+    assert all(pose.orientation.w == 1.0 for pose in msg.poses)
+    writer = cdr.ODOMETRY.writer(messages.odometry(0, (0.0,) * 3, (0.0,) * 3))
+    writer.put(cdr.ODOMETRY_LINEAR.start, (4.0, 5.0, -math.inf))
+    msg = deserialize_message(writer.bytes(NS), Odometry)
+    assert (msg.twist.twist.linear.x, msg.twist.twist.linear.z) == (4.0, -math.inf)
+    assert msg.pose.pose.orientation.w == 1.0
+    raw = serialize_message(messages.pose_array(NS, [(1.0, 2.0, 3.0)] * 9))
+    with pytest.raises(ValueError, match='expected 10 poses, got 9'):
+        cdr.POSE_ARRAY.decode_values(raw, 'uav/subsamples', count=10)
+    with pytest.raises(ValueError, match='bytes, expected'):
+        cdr.POSE_ARRAY.decode_values(raw[:-8], 'uav/subsamples', count=9)
+    with pytest.raises(ValueError, match='non-finite'):
+        cdr.positions((1.0, math.nan, 0.0, 0.0, 0.0, 0.0, 1.0), cdr.POSE_ARRAY, 'x')
+
+
 def test_writer_bytes_are_what_rclpy_reads():
     writer = cdr.POSE_ARRAY.writer(messages.pose_array(0, [(0.0, 0.0, 0.0)] * 10))
     positions = np.random.default_rng(2).normal(0.0, 100.0, (10, 3))

@@ -72,6 +72,17 @@ def test_check_command_rejects_bad_velocity_and_k_max():
     for bad_k in (0.0, 11.0, 2.5, math.nan, -1.0):
         with pytest.raises(ValueError, match='k_max'):
             protocol.check_command([0, 0, 0], bad_k, low, high, 10)
+    # the nodes' Python-float variant: the same verdicts
+    assert protocol.check_command_values((500.0, -2000.0, 0.0), 3.0, low.tolist(),
+                                         high.tolist(), 10) == ((500.0, -2000.0, 0.0), 3)
+    for bad_velocity in ([math.nan, 0, 0], [math.inf, 0, 0], [2500.0, 0, 0], [0, 0, 1.0],
+                         [0.0, 0.0]):
+        with pytest.raises(ValueError, match='velocity_mps'):
+            protocol.check_command_values(bad_velocity, 1.0, low.tolist(), high.tolist(), 10)
+    for bad_k in (0.0, 11.0, 2.5, math.nan, -1.0, math.inf):
+        with pytest.raises(ValueError, match='k_max'):
+            protocol.check_command_values((0.0, 0.0, 0.0), bad_k, low.tolist(), high.tolist(),
+                                          10)
 
 
 def test_ack_message_round_trips_float64_exactly():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
 
 from .config import ActionsConfig
@@ -27,6 +29,7 @@ class ActionSpace:
         self.velocities_mps = np.stack([self.vx_mps[ix], self.vy_mps[iy], self.vz_mps[iz]], 1)
         #: (n,) K^max of every flat action
         self.k_max = self.k_max_values[ik]
+        self._axes = tuple(v.tolist() for v in (self.vx_mps, self.vy_mps, self.vz_mps))
 
     def decode(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Flat indices (B,) -> velocity (B, 3) in m/s and K^max (B,)."""
@@ -60,6 +63,12 @@ class ActionSpace:
             out[:, axis] = _nearest(values, velocity_mps[:, axis])
         return out
 
+    def quantize_velocity_one(self, velocity_mps) -> tuple[float, float, float]:
+        """``quantize_velocity`` of one velocity (x, y, z) in Python floats, bit-identical
+        (it only compares and picks values of the set)."""
+        return tuple(_nearest_one(values, float(x)) for values, x in zip(self._axes,
+                                                                            velocity_mps))
+
     def velocity_bounds_mps(self) -> tuple[np.ndarray, np.ndarray]:
         """((3,) lowest, (3,) highest) allowed velocity per axis."""
         axes = (self.vx_mps, self.vy_mps, self.vz_mps)
@@ -76,3 +85,15 @@ def _nearest(values: np.ndarray, x: np.ndarray) -> np.ndarray:
     below, above = x - lower, upper - x
     take_lower = (below < above) | ((below == above) & (np.abs(lower) <= np.abs(upper)))
     return np.where(take_lower, lower, upper)
+
+
+def _nearest_one(values: list, x: float) -> float:
+    """``_nearest`` of one value (``values`` a sorted list), the same choice."""
+    if len(values) == 1:
+        return values[0]
+    pos = min(max(bisect.bisect_left(values, x), 1), len(values) - 1)  # np.searchsorted
+    lower, upper = values[pos - 1], values[pos]
+    below, above = x - lower, upper - x
+    if below < above or (below == above and abs(lower) <= abs(upper)):
+        return lower
+    return upper

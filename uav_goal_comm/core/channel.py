@@ -15,6 +15,7 @@ Model decisions the paper leaves open (docs/scenario.md):
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -76,6 +77,16 @@ class DownlinkChannel:
         self.packet_bits = 8.0 * ch.packet_bytes
         self.bandwidth_hz = ch.bandwidth_hz
         self.rng = rng
+        # transmit_one: the same constants as Python floats (float64 exactly), and one-element
+        # arrays for the functions that must run through numpy's own loops (see there)
+        self._bs_m = tuple(float(v) for v in self.bs_position_m)
+        self._eta_los = float(self.eta_los)
+        self._eta_nlos = float(self.eta_nlos)
+        self._tx_over_noise = float(self.tx_over_noise)
+        self._snr_threshold = float(self.snr_threshold)
+        self._one = np.empty(1)
+        self._start_s = (np.arange(self.k_cap, dtype=np.float64)
+                         * self.repetition_interval_s).tolist()
 
     def link_budget(self, uav_position_m: np.ndarray) -> LinkBudget:
         """Distance, elevation, P_LoS and mean SNRs for UAV positions (B, 3)."""
@@ -121,3 +132,59 @@ class DownlinkChannel:
         repetition = resolve_repetitions(decodable, t_tr_s, k_max, self.repetition_interval_s,
                                          self.tti_s, repetition_major=True)
         return ChannelOutcome(repetition, linear_to_db(snr).T, los.T, link)
+
+    def transmit_one(self, uav_position_m, k_max: int) -> tuple[float, list[bool]]:
+        """``transmit`` of one episode (B = 1) from a UAV position (x, y, z) and a K_max.
+
+        Bit-identical to ``transmit(position[None], [k_max])`` and with the same draws (the
+        same calls, shapes and order, so the stream is the same), but the arithmetic runs
+        on Python floats: numpy costs ~1 us per call, which at B = 1 is nearly all of
+        ``transmit`` (a ROS node runs one TTI at a time). +, -, *, /, sqrt, min and
+        comparisons are IEEE float64 operations in both; the transcendental functions
+        (arcsin, exp, the power, log2) run through numpy on arrays of the size ``transmit``
+        gives them at B = 1, since numpy's SIMD implementations need not round like libm.
+
+        Returns (decode time after the TTI start, +inf if no repetition decoded; ACK (True) /
+        NACK (False) of every repetition sent, in order).
+        """
+        x, y, z = uav_position_m
+        bx, by, bz = self._bs_m
+        ox, oy, oz = x - bx, y - by, z - bz
+        distance = math.sqrt(ox * ox + oy * oy + oz * oz)
+        if distance < 1e-3:  # np.maximum(distance, 1e-3)
+            distance = 1e-3
+        sine = oz / distance
+        one = self._one
+        one[0] = -1.0 if sine < -1.0 else 1.0 if sine > 1.0 else sine
+        elevation = float(np.degrees(np.arcsin(one))[0])
+        one[0] = -self.los_b * (elevation - self.los_a)
+        p_los = 1.0 / (1.0 + self.los_a * float(np.exp(one)[0]))
+        one[0] = self.wavenumber_per_m * distance
+        snr_unit = self._tx_over_noise / float((one ** self.alpha)[0])
+        if self.per_repetition_los:
+            mean_los = snr_unit / self._eta_los
+            mean_nlos = snr_unit / self._eta_nlos
+        else:
+            mean_los = mean_nlos = snr_unit / (p_los * self._eta_los
+                                               + (1.0 - p_los) * self._eta_nlos)
+        los_draw = self.rng.random((self.k_cap, 1))
+        fade = self.rng.standard_exponential((self.k_cap, 1))
+        snr = [(mean_los if d < p_los else mean_nlos) * f
+               for d, f in zip(los_draw[:, 0].tolist(), fade[:, 0].tolist())]
+        threshold = self._snr_threshold
+        allowed = max(0, min(int(k_max), self.k_cap))  # repetitions 1..K_max may be sent
+        decode_time = math.inf
+        in_time = [False] * allowed
+        if any(s > threshold for s in snr[:allowed]):
+            # log2 of all K_cap repetitions, as transmit computes it
+            log2 = np.log2(np.array([1.0 + s for s in snr])).tolist()
+            tti_s = self.tti_s
+            for j in range(allowed):
+                if snr[j] > threshold:
+                    finish = self._start_s[j] + self.packet_bits / (self.bandwidth_hz * log2[j])
+                    if finish <= tti_s:
+                        in_time[j] = True
+                        if finish < decode_time:
+                            decode_time = finish
+        return decode_time, [in_time[j] for j in range(allowed)
+                             if self._start_s[j] < decode_time]

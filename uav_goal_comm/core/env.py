@@ -14,6 +14,7 @@ The same components, with B = 1, are what the ROS 2 nodes wrap.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -68,6 +69,17 @@ def subsample_distances(uav_subsamples_m: np.ndarray,
         gap = uav_subsamples_m[..., axis] - target_subsamples_m[..., axis]
         total += gap * gap
     return np.sqrt(total)
+
+
+def subsample_distances_one(uav_subsamples_m, target_subsamples_m) -> list[float]:
+    """``subsample_distances`` of one episode in Python floats: the L distances of two
+    sequences of L positions (x, y, z), bit-identical (the same float64 operations: the sum
+    starts at 0.0 + x, which is x exactly)."""
+    out = []
+    for (ux, uy, uz), (tx, ty, tz) in zip(uav_subsamples_m, target_subsamples_m):
+        gx, gy, gz = ux - tx, uy - ty, uz - tz
+        out.append(math.sqrt(gx * gx + gy * gy + gz * gz))
+    return out
 
 
 class BatchEnv:

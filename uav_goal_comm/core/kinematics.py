@@ -8,6 +8,8 @@ t_l = l T / L, l = 1..L, of each TTI (Eq. 9); the last one is the TTI's end.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .config import Scenario
@@ -27,6 +29,7 @@ class UavKinematics:
         self.command_duration_s = scenario.timing.command_duration_s
         self.start_m = np.asarray(scenario.geometry.uav_start_m, dtype=np.float64)
         self.offsets_s = subsample_offsets_s(scenario)
+        self._offsets_s = self.offsets_s.tolist()
         self.batch_size = batch_size
         self.reset()
 
@@ -69,4 +72,40 @@ class UavKinematics:
         running = expiry > 0.0
         self.active_expiry_s = np.where(running, expiry, 0.0)
         self.active_velocity_mps = np.where(running[:, None], velocity, 0.0)
+        return subsamples
+
+    def step_one(self, command_velocity_mps, decode_time_s: float) -> list[tuple]:
+        """``step`` of one UAV (B = 1) in Python floats: the L sub-sample positions (x, y, z).
+
+        Bit-identical to ``step(velocity[None], [decode_time_s])`` (the same float64
+        operations in the same order: +, -, *, min and max round the same in Python and in
+        numpy), without numpy's ~1 us per call, which is nearly all of ``step`` at B = 1.
+        """
+        if self.batch_size != 1:
+            raise ValueError(f'step_one is for a batch of one UAV, not {self.batch_size}')
+        vx, vy, vz = (float(v) for v in command_velocity_mps)
+        decoded = math.isfinite(decode_time_s)
+        decode = decode_time_s if decoded else self.tti_s
+        px, py, pz = self.position_m[0].tolist()
+        ax, ay, az = self.active_velocity_mps[0].tolist()
+        active_expiry = float(self.active_expiry_s[0])
+        old_end = active_expiry if active_expiry < decode else decode
+        new_end = decode + self.command_duration_s
+        subsamples = []
+        for t in self._offsets_s:
+            old_time = t if t < old_end else old_end
+            new_time = (t if t < new_end else new_end) - decode
+            if new_time < 0.0:  # np.maximum(new_time, 0.0)
+                new_time = 0.0
+            subsamples.append((px + ax * old_time + vx * new_time,
+                               py + ay * old_time + vy * new_time,
+                               pz + az * old_time + vz * new_time))
+        self.position_m = np.array([subsamples[-1]])
+        expiry = (new_end if decoded else active_expiry) - self.tti_s
+        if expiry > 0.0:
+            self.active_expiry_s = np.array([expiry])
+            self.active_velocity_mps = np.array([(vx, vy, vz) if decoded else (ax, ay, az)])
+        else:
+            self.active_expiry_s = np.zeros(1)
+            self.active_velocity_mps = np.zeros((1, 3))
         return subsamples

@@ -56,6 +56,13 @@ class PController(Policy):
         velocity = self.action_space.quantize_velocity(raw)
         return Action(velocity, np.full(velocity.shape[0], self.k_max, dtype=np.int64))
 
+    def act_one(self, relative_position_m, target_velocity_mps=None) -> tuple[tuple, int]:
+        """``act`` of one episode in Python floats: ((vx, vy, vz), K_max) from S_n = p^TG -
+        p^U (x, y, z), bit-identical to ``act`` at B = 1 (a ROS node's case)."""
+        kp, tti_s = self.kp, self.tti_s
+        return self.action_space.quantize_velocity_one(
+            [kp * float(r) / tti_s for r in relative_position_m]), self.k_max
+
 
 def target_persistence(scenario: Scenario) -> float:
     """E[v_n | v_{n-1}] = a v_{n-1}: the persistence a of the scenario's target velocity.
@@ -144,6 +151,7 @@ class VelocityOracle(Policy):
     def __init__(self, scenario: Scenario, k_max: int | None = None):
         self.action_space = ActionSpace(scenario.actions)
         self.low_mps, self.high_mps = self.action_space.velocity_bounds_mps()
+        self._low, self._high = self.low_mps.tolist(), self.high_mps.tolist()
         self.k_max = scenario.k_cap if k_max is None else int(k_max)
         if self.k_max not in self.action_space.k_max_values:
             raise ValueError(f'velocity oracle k_max={self.k_max} is not in the action set '
@@ -154,6 +162,16 @@ class VelocityOracle(Policy):
         raw = observation.relative_position_m / self.tti_s + observation.target_velocity_mps
         velocity = np.clip(raw, self.low_mps, self.high_mps)
         return Action(velocity, np.full(velocity.shape[0], self.k_max, dtype=np.int64))
+
+    def act_one(self, relative_position_m, target_velocity_mps) -> tuple[tuple, int]:
+        """``act`` of one episode in Python floats, bit-identical at B = 1 (see
+        PController.act_one)."""
+        out = []
+        for r, v, low, high in zip(relative_position_m, target_velocity_mps, self._low,
+                                   self._high):
+            raw = float(r) / self.tti_s + float(v)
+            out.append(high if raw > high else low if raw < low else raw)  # np.clip
+        return tuple(out), self.k_max
 
 
 class RandomPolicy(Policy):

@@ -16,6 +16,16 @@ def distance_value(distance_m: np.ndarray, threshold_m: float) -> np.ndarray:
     return ((-sign_step(gap) + 1.0) * (np.exp(np.minimum(gap, 0.0)) - 2.0)) / 2.0 + 1.0
 
 
+def distance_value_one(distance_m: float, threshold_m: float) -> float:
+    """``distance_value`` of one distance in Python floats, bit-identical to it at B = 1
+    (for d <= d_th the formula is 0 * (...) / 2 + 1 = 1.0 exactly; otherwise the same
+    float64 operations, e^(d_th - d) through numpy on a one-element array as there)."""
+    gap = threshold_m - distance_m
+    if gap >= 0.0:
+        return 1.0
+    return (2.0 * (float(np.exp(np.array([gap]))[0]) - 2.0)) / 2.0 + 1.0
+
+
 def tracking_success(distance_m: np.ndarray, threshold_m: float) -> np.ndarray:
     """Indicator d <= d_th, elementwise."""
     return np.asarray(distance_m) <= threshold_m

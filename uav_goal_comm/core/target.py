@@ -19,6 +19,7 @@ class TargetModel:
     def __init__(self, scenario: Scenario, batch_size: int, rng: np.random.Generator):
         self.start_m = np.asarray(scenario.geometry.target_start_m, dtype=np.float64)
         self.offsets_s = subsample_offsets_s(scenario)
+        self._offsets_s = self.offsets_s.tolist()
         self.batch_size = batch_size
         self.rng = rng
         self.reset()
@@ -40,11 +41,28 @@ class TargetModel:
         self._advance_motion()
         return subsamples
 
+    def step_one(self) -> list[tuple]:
+        """``step`` of one target (B = 1) in Python floats: the L sub-sample positions
+        (x, y, z), bit-identical to ``step()[0]`` with the same draws (the positions are
+        +, * of float64 in the same order; the motion model draws as in ``step``)."""
+        if self.batch_size != 1:
+            raise ValueError(f'step_one is for a batch of one target, not {self.batch_size}')
+        px, py, pz = self.position_m[0].tolist()
+        vx, vy, vz = self.velocity_mps[0].tolist()
+        subsamples = [(px + vx * t, py + vy * t, pz + vz * t) for t in self._offsets_s]
+        self.position_m = np.array([subsamples[-1]])
+        self._advance_motion_one()
+        return subsamples
+
     def _reset_motion(self) -> None:
         raise NotImplementedError
 
     def _advance_motion(self) -> None:
         raise NotImplementedError
+
+    def _advance_motion_one(self) -> None:
+        """``_advance_motion`` at B = 1 (a model may do it without numpy arithmetic)."""
+        self._advance_motion()
 
 
 class GaussMarkovTarget(TargetModel):
@@ -54,6 +72,7 @@ class GaussMarkovTarget(TargetModel):
         cfg = scenario.target.gauss_markov
         self.memory = cfg.memory
         self.innovation_mps = np.sqrt(1.0 - cfg.memory ** 2) * cfg.sigma_mps
+        self._innovation_mps = float(self.innovation_mps)
         super().__init__(scenario, batch_size, rng)
 
     def _reset_motion(self) -> None:
@@ -62,6 +81,13 @@ class GaussMarkovTarget(TargetModel):
     def _advance_motion(self) -> None:
         w = self.rng.standard_normal((self.batch_size, 2))
         self.velocity_mps[:, :2] = self.memory * self.velocity_mps[:, :2] + self.innovation_mps * w
+
+    def _advance_motion_one(self) -> None:
+        wx, wy = self.rng.standard_normal((1, 2))[0].tolist()  # the same draw as above
+        vx, vy = self.velocity_mps[0, :2].tolist()
+        innovation = self._innovation_mps
+        self.velocity_mps[0, :2] = (self.memory * vx + innovation * wx,
+                                    self.memory * vy + innovation * wy)
 
 
 class RandomTurnsTarget(TargetModel):

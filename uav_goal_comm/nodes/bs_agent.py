@@ -10,6 +10,8 @@ taken for up to protocol.TARGET_LEAD_TTIS TTIs.
 
 from __future__ import annotations
 
+import math
+
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from geometry_msgs.msg import TwistStamped
@@ -30,6 +32,8 @@ from .policies import make_policy
 from .policies import POLICY_NAMES
 from .policies import PolicyError
 
+_LINEAR = cdr.ODOMETRY_LINEAR  # the twist's linear velocity in Odometry's float64 block
+
 
 class BsAgentNode(Participant):
     role = 'bs_agent'
@@ -49,6 +53,10 @@ class BsAgentNode(Participant):
         self.get_logger().info(f'policy {getattr(self.policy, "name", self.policy_name)}')
         self.velocity_low_mps, self.velocity_high_mps = ActionSpace(
             self.scenario.actions).velocity_bounds_mps()
+        self._low_mps, self._high_mps = (self.velocity_low_mps.tolist(),
+                                         self.velocity_high_mps.tolist())
+        # the policy's scalar B = 1 path (bit-identical to act at B = 1), if it has one
+        self._act_one = getattr(self.policy, 'act_one', None)
         self.command_pub = self.publisher('bs_command', TwistStamped)
         self.command_writer = cdr.TWIST_STAMPED.writer(messages.twist_stamped(0, (0.0,) * 3,
                                                                               1.0))
@@ -60,18 +68,22 @@ class BsAgentNode(Participant):
         self.k = 0  # the TTI to act on next
         self.inbox.expect('uav_pose', 0)
         self.inbox.expect('target_odom', 0)
-        self.sent: tuple[np.ndarray, int] | None = None  # (velocity (1, 3), K_max) of TTI k
+        self.sent: tuple[tuple, int] | None = None  # ((vx, vy, vz), K_max) of TTI k
+        # what the next observation's previous_* hold: velocity, K_max and decode time of TTI
+        # k - 1 (zeros / inf at an episode start)
+        self.previous_velocity: tuple = (0.0, 0.0, 0.0)
+        self.previous_k_max = 0
+        self.previous_decode = math.inf
 
     def _on_uav_pose(self, raw: bytes) -> None:
-        if self.take_raw('uav_pose', raw, cdr.POSE_STAMPED, lambda block: protocol.finite_vector(
-                block[0, :3], 3, 'uav/pose')) is not None:
+        if self.take_values('uav_pose', raw, cdr.POSE_STAMPED, lambda values: (
+                protocol.finite_values(values[:3], 3, 'uav/pose'))) is not None:
             self._try_act()
 
     def _on_target_odom(self, raw: bytes) -> None:
-        if self.take_raw('target_odom', raw, cdr.ODOMETRY, lambda block: (
-                protocol.finite_vector(block[0, :3], 3, 'target/odom'),
-                protocol.finite_vector(block[0, cdr.ODOMETRY_LINEAR], 3,
-                                       'target velocity'))) is not None:
+        if self.take_values('target_odom', raw, cdr.ODOMETRY, lambda values: (
+                protocol.finite_values(values[:3], 3, 'target/odom'),
+                protocol.finite_values(values[_LINEAR], 3, 'target velocity'))) is not None:
             self._try_act()
 
     def _on_ack(self, raw: bytes) -> None:
@@ -85,8 +97,8 @@ class BsAgentNode(Participant):
             self.get_logger().error(f'channel/ack of TTI {k} reports K_max {ack["k_max"]}, '
                                     f'this node sent {k_max}')
         self.previous_velocity = velocity
-        self.previous_k_max = np.array([k_max], dtype=np.int64)
-        self.previous_decode = np.array([ack['decode_time_s']])
+        self.previous_k_max = k_max
+        self.previous_decode = ack['decode_time_s']
         self.inbox.expect('channel_ack', None)
         self.closed(k)
         self._try_act()
@@ -99,34 +111,40 @@ class BsAgentNode(Participant):
     def _act(self, k: int) -> None:
         n = k % self.tti_clock.episode_ttis
         if n == 0:  # what BatchEnv.reset() and evaluate_policy do at an episode start
-            self.previous_velocity = np.zeros((1, 3))
-            self.previous_k_max = np.zeros(1, dtype=np.int64)
-            self.previous_decode = np.full(1, np.inf)
+            self.previous_velocity = (0.0, 0.0, 0.0)
+            self.previous_k_max = 0
+            self.previous_decode = math.inf
             if hasattr(self.policy, 'reset'):
                 self.policy.reset(1)
-        uav = self.inbox.value('uav_pose')[None, :]
+        uav = self.inbox.value('uav_pose')
         target_position, target_velocity = self.inbox.value('target_odom')
-        target = target_position[None, :]
-        observation = Observation(target - uav, uav, target, n, self.previous_velocity,
-                                  self.previous_k_max, self.previous_decode,
-                                  target_velocity[None, :])
-        action = self.policy.act(observation)
-        velocity = np.asarray(action.velocity_mps, dtype=np.float64).reshape(1, 3)
+        if self._act_one is not None:
+            velocity, k_max_value = self._act_one(
+                [t - u for t, u in zip(target_position, uav)], target_velocity)
+        else:  # the policy's batch interface with B = 1
+            uav_array = np.array([uav])
+            target = np.array([target_position])
+            observation = Observation(
+                target - uav_array, uav_array, target, n, np.array([self.previous_velocity]),
+                np.array([self.previous_k_max], dtype=np.int64),
+                np.array([self.previous_decode]), np.array([target_velocity]))
+            action = self.policy.act(observation)
+            velocity = np.asarray(action.velocity_mps, dtype=np.float64).reshape(1, 3)[0]
+            k_max_value = np.asarray(action.k_max)[0]
         try:
-            _, k_max = protocol.check_command(velocity[0], float(np.asarray(action.k_max)[0]),
-                                              self.velocity_low_mps, self.velocity_high_mps,
-                                              self.scenario.k_cap)
+            velocity, k_max = protocol.check_command_values(
+                velocity, float(k_max_value), self._low_mps, self._high_mps,
+                self.scenario.k_cap)
         except ValueError as exc:
             self.finish(EXIT_ABORTED, f'policy {self.policy_name} returned an invalid action '
                         f'at TTI {k}: {exc}')
             return
-        self.sent = (velocity.copy(), k_max)
+        self.sent = (velocity, k_max)
         self.k = k + 1
         self.inbox.expect('uav_pose', k + 1)
         self.inbox.expect('target_odom', k + 1)
         self.inbox.expect('channel_ack', k)
-        self.command_writer.block[0, :3] = velocity[0]
-        self.command_writer.block[0, 3] = k_max
+        self.command_writer.put(0, velocity + (float(k_max),))
         self.command_pub.publish(self.command_writer.bytes(self.tti_clock.stamp_ns(k)))
 
 

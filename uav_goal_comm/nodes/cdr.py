@@ -16,6 +16,7 @@ encapsulation header.
 
 from __future__ import annotations
 
+import math
 import struct
 
 import numpy as np
@@ -73,6 +74,19 @@ class Layout:
         return ns, np.frombuffer(raw, '<f8', self.doubles * count, offset).reshape(
             count, self.doubles)
 
+    def decode_values(self, raw: bytes, what: str, count: int = 1) -> tuple[int, tuple]:
+        """``decode`` as Python floats: (stamp ns, the count x doubles float64 of the block,
+        flat, in order), the same checks; numpy's per-call overhead is most of a small
+        message's decoding."""
+        ns, offset, got = _float_block(raw, self.strings, self.counted, what)
+        if self.counted and got != count:
+            raise ValueError(f'{what}: expected {count} poses, got {got}')
+        n = self.doubles * count
+        end = offset + 8 * n
+        if not end <= len(raw) <= end + 3:  # the payload may be padded to 4 bytes
+            raise ValueError(f'{what}: {len(raw)} bytes, expected {end} for its type')
+        return ns, _doubles(n).unpack_from(raw, offset)
+
     def writer(self, template) -> 'Writer':
         return Writer(self, template)
 
@@ -88,11 +102,38 @@ class Writer:
                                     type(template).__name__)
         self.block = np.frombuffer(self.buffer, '<f8', layout.doubles * count, offset).reshape(
             count, layout.doubles)
+        self._offset = offset
+        self._doubles = layout.doubles
+
+    def put(self, index: int, values, element: int = 0) -> None:
+        """Write the floats ``values`` at ``block[element, index:]`` (struct, not numpy)."""
+        _doubles(len(values)).pack_into(self.buffer, self._offset + 8 * (
+            element * self._doubles + index), *values)
+
+    def put_rows(self, rows) -> None:
+        """``put(0, row, element)`` for every element (e.g. the positions of a PoseArray)."""
+        pack = _doubles(len(rows[0])).pack_into
+        stride = 8 * self._doubles
+        offset = self._offset
+        for row in rows:
+            pack(self.buffer, offset, *row)
+            offset += stride
 
     def bytes(self, ns: int) -> bytes:
         sec, nanosec = protocol.ns_to_stamp(ns)
         _STAMP.pack_into(self.buffer, _BASE, sec, nanosec)
         return bytes(self.buffer)
+
+
+_DOUBLES: dict[int, struct.Struct] = {}
+
+
+def _doubles(n: int) -> struct.Struct:
+    """struct of n little-endian float64 (cached)."""
+    packer = _DOUBLES.get(n)
+    if packer is None:
+        packer = _DOUBLES[n] = struct.Struct(f'<{n}d')
+    return packer
 
 
 #: geometry_msgs/PoseStamped: position (0..2), orientation (3..6)
@@ -115,38 +156,55 @@ def finite(values: np.ndarray, what: str) -> np.ndarray:
     return out
 
 
+def positions(values: tuple, layout: Layout, what: str) -> list[list[float]]:
+    """The positions (the first 3 doubles of every element) of ``decode_values``'s flat
+    values of a counted layout (a PoseArray), as lists; ValueError if one is not finite."""
+    step = layout.doubles
+    rows = [list(values[i:i + 3]) for i in range(0, len(values), step)]
+    for row in rows:
+        for v in row:
+            if not math.isfinite(v):
+                raise ValueError(f'{what}: non-finite value in {rows}')
+    return rows
+
+
 def diagnostic_statuses(raw: bytes, what: str) -> tuple[int, list]:
     """A diagnostic_msgs/DiagnosticArray from its bytes: (stamp ns, [(level, name, message,
     hardware_id, {key: value})]) -- for the lock-step's DiagnosticArrays (channel/ack,
     metrics/tti), which are read on every TTI. ValueError if the bytes are not one."""
     size = len(raw)
+    unpack = _UINT.unpack_from
+    # positions are absolute; CDR aligns relative to _BASE, itself a multiple of 4
 
     def uint(pos: int) -> tuple[int, int]:
-        pos = _align(pos, 4)
-        if _BASE + pos + 4 > size:
+        pos = (pos + 3) & -4
+        if pos + 4 > size:
             raise ValueError(f'{what}: truncated DiagnosticArray')
-        return _UINT.unpack_from(raw, _BASE + pos)[0], pos + 4
+        return unpack(raw, pos)[0], pos + 4
 
     def string(pos: int) -> tuple[str, int]:
-        length, pos = uint(pos)
-        end = _BASE + pos + length
-        if length < 1 or end > size or raw[end - 1] != 0:
+        pos = (pos + 3) & -4
+        if pos + 4 > size:
+            raise ValueError(f'{what}: truncated DiagnosticArray')
+        start = pos + 4
+        end = start + unpack(raw, pos)[0]
+        if end <= start or end > size or raw[end - 1] != 0:
             raise ValueError(f'{what}: malformed string in a DiagnosticArray')
         try:
-            return raw[_BASE + pos:end - 1].decode('utf-8'), pos + length
+            return raw[start:end - 1].decode('utf-8'), end
         except UnicodeDecodeError:
             raise ValueError(f'{what}: a string that is not UTF-8') from None
 
     if size < _BASE + 12 or raw[:2] != _ENCAPSULATION:
         raise ValueError(f'{what}: not a little-endian CDR message of its type')
     sec, nanosec = _STAMP.unpack_from(raw, _BASE)
-    _, pos = string(8)  # frame_id
+    _, pos = string(_BASE + 8)  # frame_id
     count, pos = uint(pos)
     statuses = []
     for _ in range(count):
-        if _BASE + pos >= size:
+        if pos >= size:
             raise ValueError(f'{what}: truncated DiagnosticArray')
-        level = raw[_BASE + pos]
+        level = raw[pos]
         name, pos = string(pos + 1)
         message, pos = string(pos)
         hardware_id, pos = string(pos)
@@ -171,27 +229,31 @@ def diagnostic_array_bytes(ns: int, name: str, message: str, values: dict,
                            level: bytes = b'\x00', hardware_id: str = '') -> bytes:
     """The bytes of messages.diagnostic_array(ns, name, message, values, level, hardware_id)
     (one status, frame_id ''), written without building the message objects."""
-    out = bytearray(_ENCAPSULATION + b'\x00\x00')
     sec, nanosec = protocol.ns_to_stamp(ns)
+    out = bytearray(_DIAGNOSTIC_HEAD)
     out += _STAMP.pack(sec, nanosec)
-
-    def uint(n: int) -> None:
-        out.extend(b'\x00' * (_align(len(out) - _BASE, 4) - (len(out) - _BASE)))
-        out.extend(_UINT.pack(n))
+    out += _ONE_STATUS  # frame_id '', 3 bytes of padding, 1 status
+    out += level
+    pack = _UINT.pack
 
     def string(text: str) -> None:
         data = text.encode('utf-8')
-        uint(len(data) + 1)
+        out.extend(_PADDING[-len(out) & 3])  # (len(out) - _BASE) % 4, _BASE = 4
+        out.extend(pack(len(data) + 1))
         out.extend(data)
         out.append(0)
 
-    string('')
-    uint(1)
-    out.extend(level)
-    for text in (name, message, hardware_id):
-        string(text)
-    uint(len(values))
+    string(name)
+    string(message)
+    string(hardware_id)
+    out.extend(_PADDING[-len(out) & 3])
+    out.extend(pack(len(values)))
     for key, value in values.items():
         string(key)
         string(str(value))
     return bytes(out)
+
+
+_DIAGNOSTIC_HEAD = _ENCAPSULATION + b'\x00\x00'
+_ONE_STATUS = _UINT.pack(1) + b'\x00' + b'\x00' * 3 + _UINT.pack(1)
+_PADDING = (b'', b'\x00', b'\x00\x00', b'\x00\x00\x00')

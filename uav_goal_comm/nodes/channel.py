@@ -12,7 +12,6 @@ from __future__ import annotations
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from geometry_msgs.msg import TwistStamped
-import numpy as np
 
 from uav_goal_comm.core.actions import ActionSpace
 from uav_goal_comm.core.channel import DownlinkChannel
@@ -33,6 +32,8 @@ class ChannelNode(Participant):
         self.channel = DownlinkChannel(self.scenario, stream(self.scenario.seed, 'channel'))
         self.velocity_low_mps, self.velocity_high_mps = ActionSpace(
             self.scenario.actions).velocity_bounds_mps()
+        self._low_mps, self._high_mps = (self.velocity_low_mps.tolist(),
+                                         self.velocity_high_mps.tolist())
         self.k_cap = self.scenario.k_cap
         self.command_pub = self.publisher('channel_command', TwistStamped)
         self.ack_pub = self.publisher('channel_ack', DiagnosticArray)
@@ -48,31 +49,28 @@ class ChannelNode(Participant):
         self.inbox.expect('bs_command', k)
 
     def _take(self, key: str, raw: bytes, layout, parse) -> None:
-        k = self.take_raw(key, raw, layout, parse)
+        k = self.take_values(key, raw, layout, parse)
         if k is not None and self.inbox.ready():
             self._transmit(k)
 
     def _on_pose(self, raw: bytes) -> None:
         self._take('uav_pose', raw, cdr.POSE_STAMPED,
-                   lambda block: protocol.finite_vector(block[0, :3], 3, 'uav/pose'))
+                   lambda values: protocol.finite_values(values[:3], 3, 'uav/pose'))
 
     def _on_command(self, raw: bytes) -> None:
-        self._take('bs_command', raw, cdr.TWIST_STAMPED, lambda block: protocol.check_command(
-            block[0, :3], float(block[0, 3]), self.velocity_low_mps, self.velocity_high_mps,
-            self.k_cap))
+        self._take('bs_command', raw, cdr.TWIST_STAMPED, lambda values: (
+            protocol.check_command_values(values[:3], values[3], self._low_mps,
+                                          self._high_mps, self.k_cap)))
 
     def _transmit(self, k: int) -> None:
         position = self.inbox.value('uav_pose')
         velocity, k_max = self.inbox.value('bs_command')
-        outcome = self.channel.transmit(position[None, :], np.array([k_max], dtype=np.int64))
-        repetition = outcome.repetition
-        decode_time_s = float(repetition.decode_time_s[0])
+        # the scalar B = 1 path of the core channel (bit-identical to transmit, same draws)
+        decode_time_s, ack = self.channel.transmit_one(position, k_max)
         ns = self.tti_clock.stamp_ns(k)
-        self.command_writer.block[0, :3] = velocity
-        self.command_writer.block[0, 3] = decode_time_s
+        self.command_writer.put(0, velocity + (decode_time_s,))
         self.command_pub.publish(self.command_writer.bytes(ns))
-        sent = repetition.sent[0]
-        fields = messages.ack_fields(decode_time_s, repetition.ack[0][sent].tolist(), k_max)
+        fields = messages.ack_fields(decode_time_s, ack, k_max)
         self.ack_pub.publish(cdr.diagnostic_array_bytes(ns, messages.ACK_STATUS, *fields))
         self._expect(k + 1)
         self.closed(k)

@@ -347,6 +347,18 @@ class Participant(SimNode):
             return None
         return self._offer(key, k, value)
 
+    def take_values(self, key: str, raw: bytes, layout, parse, count: int = 1) -> int | None:
+        """``take_raw`` with the block as Python floats: ``parse(values)`` gets the count x
+        doubles float64 of a cdr.Layout message, flat (cdr.Layout.decode_values)."""
+        try:
+            ns, values = layout.decode_values(raw, protocol.TOPICS[key].name, count)
+            k = self.tti_clock.index(ns)
+            value = parse(values)
+        except ValueError as exc:
+            self.reject(key, str(exc))
+            return None
+        return self._offer(key, k, value)
+
     def take_diagnostic(self, key: str, raw: bytes, status: str, parse) -> int | None:
         """``take`` for a DiagnosticArray received as bytes: ``parse(values, k)`` gets the
         values of its status named ``status`` and the TTI its stamp names."""

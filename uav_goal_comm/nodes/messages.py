@@ -7,6 +7,8 @@ core run see bit-identical inputs. Field meanings are in docs/ros_graph.md (topi
 
 from __future__ import annotations
 
+import math
+
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -139,7 +141,7 @@ def ack_message(ns: int, decode_time_s: float, ack, k_max: int) -> DiagnosticArr
 
 def ack_fields(decode_time_s: float, ack, k_max: int) -> tuple[str, dict, bytes]:
     """(message, values, level) of the channel/ack status."""
-    decoded = bool(np.isfinite(decode_time_s))
+    decoded = math.isfinite(decode_time_s)
     values = {
         'decoded': 'true' if decoded else 'false',
         'decode_time_s': protocol.float_text(decode_time_s),
@@ -169,10 +171,10 @@ def parse_ack_values(values: dict[str, str], k_cap: int) -> dict:
     ack = [a == 'ACK' for a in ack_text.split(',')] if ack_text else []
     if ack_text and not set(ack_text.split(',')) <= {'ACK', 'NACK'}:
         raise ValueError(f'channel/ack: ack must be ACK/NACK items, got {ack_text!r}')
-    decoded = np.isfinite(decode_time)
+    decoded = math.isfinite(decode_time)
     if not 1 <= k_max <= k_cap or not 1 <= transmissions <= k_max or len(ack) != transmissions \
             or decoded != (decoded_text == 'true') or decoded != any(ack) or \
-            np.isnan(decode_time) or decode_time < 0:
+            math.isnan(decode_time) or decode_time < 0:
         raise ValueError(f'inconsistent channel/ack values {values}')
     return {'decoded': bool(decoded), 'decode_time_s': decode_time,
             'transmissions': transmissions, 'k_max': k_max, 'ack': ack}

@@ -19,9 +19,9 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
 import numpy as np
 
-from uav_goal_comm.core.env import subsample_distances
+from uav_goal_comm.core.env import subsample_distances_one
 from uav_goal_comm.core.evaluation import EvaluationResult
-from uav_goal_comm.core.reward import distance_value
+from uav_goal_comm.core.reward import distance_value_one
 from uav_goal_comm.core.reward import success_probability
 from uav_goal_comm.experiments.evaluate_cli import DEFAULT_THRESHOLDS_M
 
@@ -108,13 +108,12 @@ class MetricsNode(Participant):
             self.closed(k)
 
     def _on_uav(self, raw: bytes) -> None:
-        self._take(self.take_raw('uav_subsamples', raw, cdr.POSE_ARRAY, lambda block: cdr.finite(
-            block[:, :3], 'uav/subsamples'), self.L))
+        self._take(self.take_values('uav_subsamples', raw, cdr.POSE_ARRAY, lambda values: (
+            cdr.positions(values, cdr.POSE_ARRAY, 'uav/subsamples')), self.L))
 
     def _on_target(self, raw: bytes) -> None:
-        self._take(self.take_raw('target_subsamples', raw, cdr.POSE_ARRAY,
-                                 lambda block: cdr.finite(block[:, :3], 'target/subsamples'),
-                                 self.L))
+        self._take(self.take_values('target_subsamples', raw, cdr.POSE_ARRAY, lambda values: (
+            cdr.positions(values, cdr.POSE_ARRAY, 'target/subsamples')), self.L))
 
     def _on_ack(self, raw: bytes) -> None:
         self._take(self.take_diagnostic('channel_ack', raw, messages.ACK_STATUS, lambda values, _:
@@ -143,22 +142,24 @@ class MetricsNode(Participant):
         uav = self.inbox.value('uav_subsamples')
         target = self.inbox.value('target_subsamples')
         ack = self.inbox.value('channel_ack')
-        distances = subsample_distances(uav[None], target[None])[0]
-        reward = float(distance_value(distances[-1:], self.d_th)[0])
+        # the scalar B = 1 paths of the core (bit-identical to subsample_distances and
+        # distance_value)
+        distances = subsample_distances_one(uav, target)
+        reward = distance_value_one(distances[-1], self.d_th)
         ns = self.tti_clock.stamp_ns(k)
         # first: it is the target's credit to go ahead
         self.tti_pub.publish(cdr.diagnostic_array_bytes(ns, 'tti', f'episode {episode} TTI {n}', {
             'episode': episode, 'tti': n, 'distance_m': protocol.float_text(distances[-1]),
             'reward': protocol.float_text(reward), 'decoded': ack['decoded'],
             'transmissions': ack['transmissions'],
-            'tracked': bool(distances[-1] <= self.d_th)}))
+            'tracked': distances[-1] <= self.d_th}))
         self._episode_distances[n] = distances
         self._reward_sum += reward
         self._transmissions += ack['transmissions']
         self._decoded += int(ack['decoded'])
         record = {
-            'episode': episode, 'tti': n, 'uav_m': uav.tolist(), 'target_m': target.tolist(),
-            'distance_m': distances.tolist(), 'reward': reward, 'decoded': ack['decoded'],
+            'episode': episode, 'tti': n, 'uav_m': uav, 'target_m': target,
+            'distance_m': distances, 'reward': reward, 'decoded': ack['decoded'],
             'decode_time_s': ack['decode_time_s'] if ack['decoded'] else None,
             'transmissions': ack['transmissions'], 'k_max': ack['k_max'], 'ack': ack['ack'],
         }

@@ -256,14 +256,37 @@ def finite_vector(values, length: int, what: str) -> np.ndarray:
     return array
 
 
+def finite_values(values, length: int, what: str) -> tuple[float, ...]:
+    """``finite_vector`` as a tuple of Python floats (a node's per-message check, without
+    numpy's per-call overhead); ValueError naming ``what``."""
+    out = tuple(float(v) for v in values)
+    if len(out) != length:
+        raise ValueError(f'{what}: expected {length} values, got shape {(len(out),)}')
+    for v in out:
+        if not math.isfinite(v):
+            raise ValueError(f'{what}: non-finite value in {list(out)}')
+    return out
+
+
 def check_command(velocity_mps, k_max_value: float, low_mps: np.ndarray, high_mps: np.ndarray,
                   k_cap: int) -> tuple[np.ndarray, int]:
     """Validate a C&C command: finite velocity inside the action set's per-axis range and an
     integer K_max in 1..k_cap. Returns (velocity (3,), K_max); ValueError says what is wrong."""
     velocity = finite_vector(velocity_mps, 3, 'velocity_mps')
-    if np.any(velocity < low_mps) or np.any(velocity > high_mps):
-        raise ValueError(f'velocity_mps {velocity.tolist()} outside the action set range '
-                         f'{low_mps.tolist()}..{high_mps.tolist()}')
+    _, k_max = check_command_values(velocity.tolist(), k_max_value, low_mps.tolist(),
+                                    high_mps.tolist(), k_cap)
+    return velocity, k_max
+
+
+def check_command_values(velocity_mps, k_max_value: float, low_mps, high_mps,
+                         k_cap: int) -> tuple[tuple[float, ...], int]:
+    """``check_command`` in Python floats (``low_mps``, ``high_mps``: sequences of 3):
+    returns (velocity (vx, vy, vz), K_max)."""
+    velocity = finite_values(velocity_mps, 3, 'velocity_mps')
+    for v, low, high in zip(velocity, low_mps, high_mps):
+        if v < low or v > high:
+            raise ValueError(f'velocity_mps {list(velocity)} outside the action set range '
+                             f'{list(low_mps)}..{list(high_mps)}')
     if not math.isfinite(k_max_value) or k_max_value != int(k_max_value) or \
             not 1 <= int(k_max_value) <= k_cap:
         raise ValueError(f'k_max {k_max_value!r} is not an integer in 1..{k_cap}')

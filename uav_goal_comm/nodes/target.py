@@ -53,12 +53,12 @@ class TargetNode(Participant):
             ns = self.tti_clock.stamp_ns(k)
             if k % self.tti_clock.episode_ttis == 0:
                 self.target.reset()
-            block = self.odom_writer.block[0]
-            block[:3] = self.target.position_m[0]
-            block[cdr.ODOMETRY_LINEAR] = self.target.velocity_mps[0]
+            self.odom_writer.put(0, self.target.position_m[0].tolist())
+            self.odom_writer.put(cdr.ODOMETRY_LINEAR.start, self.target.velocity_mps[0].tolist())
             self.odom_pub.publish(self.odom_writer.bytes(ns))
-            subsamples = self.target.step()
-            self.subsamples_writer.block[:, :3] = subsamples[0]
+            # the scalar B = 1 path of the core target model (bit-identical to step)
+            subsamples = self.target.step_one()
+            self.subsamples_writer.put_rows(subsamples)
             self.subsamples_pub.publish(self.subsamples_writer.bytes(ns))
             self.k = k + 1
 

@@ -14,7 +14,6 @@ import math
 from geometry_msgs.msg import PoseArray
 from geometry_msgs.msg import PoseStamped
 from geometry_msgs.msg import TwistStamped
-import numpy as np
 
 from uav_goal_comm.core.kinematics import UavKinematics
 
@@ -48,25 +47,26 @@ class UavNode(Participant):
         if k % self.tti_clock.episode_ttis == 0:
             self.uav.reset()
         self.inbox.expect('channel_command', k)
-        self.pose_writer.block[0, :3] = self.uav.position_m[0]
+        self.pose_writer.put(0, self.uav.position_m[0].tolist())
         self.pose_pub.publish(self.pose_writer.bytes(self.tti_clock.stamp_ns(k)))
 
     def _on_command(self, raw: bytes) -> None:
-        k = self.take_raw('channel_command', raw, cdr.TWIST_STAMPED, self._verdict)
+        k = self.take_values('channel_command', raw, cdr.TWIST_STAMPED, self._verdict)
         if k is None:
             return
         velocity, decode_time_s = self.inbox.value('channel_command')
-        subsamples = self.uav.step(velocity[None, :], np.array([decode_time_s]))
+        # the scalar B = 1 path of the core kinematics (bit-identical to step)
+        subsamples = self.uav.step_one(velocity, decode_time_s)
         self.inbox.expect('channel_command', None)
         if k + 1 < self.total_ttis:
             self._begin(k + 1)  # the next TTI's start first: it is on the critical path
-        self.subsamples_writer.block[:, :3] = subsamples[0]
+        self.subsamples_writer.put_rows(subsamples)
         self.subsamples_pub.publish(self.subsamples_writer.bytes(self.tti_clock.stamp_ns(k)))
         self.closed(k)
 
-    def _verdict(self, block: np.ndarray) -> tuple[np.ndarray, float]:
-        velocity = protocol.finite_vector(block[0, :3], 3, 'velocity_mps')
-        decode_time_s = float(block[0, 3])
+    def _verdict(self, values: tuple) -> tuple[tuple, float]:
+        velocity = protocol.finite_values(values[:3], 3, 'velocity_mps')
+        decode_time_s = values[3]
         if math.isnan(decode_time_s) or not 0.0 <= decode_time_s:
             raise ValueError(f'decode time {decode_time_s!r} s is not in [0, inf]')
         if math.isfinite(decode_time_s) and decode_time_s > self.tti_s:
