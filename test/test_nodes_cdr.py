@@ -59,7 +59,7 @@ def test_decode_values_and_put_agree_with_the_numpy_block(frame):
         ns, values = cdr.POSE_ARRAY.decode_values(raw, 'poses', count=10)
         _, block = cdr.POSE_ARRAY.decode(raw, 'poses', count=10)
         assert ns == NS and values == tuple(block.ravel().tolist())
-        assert cdr.positions(values, cdr.POSE_ARRAY, 'poses') == positions
+        assert cdr.positions(block, 'poses') == positions
         p, v = _values(rng, 3), _values(rng, 3)
         msg = messages.odometry(NS, p, v)
         msg.header.frame_id = frame
@@ -81,7 +81,7 @@ def test_decode_values_and_put_agree_with_the_numpy_block(frame):
     with pytest.raises(ValueError, match='bytes, expected'):
         cdr.POSE_ARRAY.decode_values(raw[:-8], 'uav/subsamples', count=9)
     with pytest.raises(ValueError, match='non-finite'):
-        cdr.positions((1.0, math.nan, 0.0, 0.0, 0.0, 0.0, 1.0), cdr.POSE_ARRAY, 'x')
+        cdr.positions(np.array([[1.0, math.nan, 0.0, 0.0, 0.0, 0.0, 1.0]]), 'x')
 
 
 def test_writer_bytes_are_what_rclpy_reads():
@@ -148,6 +148,50 @@ def test_diagnostic_arrays_read_as_rclpy_wrote_them():
         raise AssertionError(f'a DiagnosticArray cut at {cut} bytes was read')
     with pytest.raises(ValueError, match='no status named'):
         cdr.diagnostic_values(statuses, 'downlink', 'x')
+
+
+def _cdr_diagnostic_array(ns, name, message, values, level, hardware_id):
+    """XCDR1 of a one-status DiagnosticArray with frame_id '', written out field by field
+    (zero padding; rclpy leaves its padding bytes unset, so its bytes are not comparable)."""
+    import struct
+    out = bytearray(b'\x00\x01\x00\x00') + struct.pack('<iI', *divmod(ns, 10 ** 9))
+
+    def align4():
+        out.extend(b'\x00' * (-(len(out) - 4) % 4))
+
+    def string(text):
+        align4()
+        data = text.encode()
+        out.extend(struct.pack('<I', len(data) + 1) + data + b'\x00')
+    string('')
+    align4()
+    out.extend(struct.pack('<I', 1) + level)
+    for text in (name, message, hardware_id):
+        string(text)
+    align4()
+    out.extend(struct.pack('<I', len(values)))
+    for key, value in values.items():
+        string(key)
+        string(str(value))
+    return bytes(out)
+
+
+def test_diagnostic_array_bytes_at_every_alignment_and_again():
+    """Strings of every length mod 4 at every offset mod 4, twice (the second time from
+    the writer's remembered chunks): the message's bytes, read back as written."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    rng = np.random.default_rng(4)
+    for _ in range(300):
+        texts = [''.join(rng.choice(list('abü_7'), int(rng.integers(0, 9))))
+                 for _ in range(int(rng.integers(3, 12)))]
+        name, message, hardware_id, *rest = texts
+        values = {f'{k}{i}': v for i, (k, v) in enumerate(zip(rest[::2], rest[1::2]))}
+        want = _cdr_diagnostic_array(NS, name, message, values, b'\x01', hardware_id)
+        for _ in range(2):
+            raw = cdr.diagnostic_array_bytes(NS, name, message, values, b'\x01', hardware_id)
+            assert raw == want
+        assert deserialize_message(raw, DiagnosticArray) == messages.diagnostic_array(
+            NS, name, message, values, b'\x01', hardware_id)
 
 
 def test_diagnostic_array_bytes_are_the_message_rclpy_would_send():

@@ -156,15 +156,14 @@ def finite(values: np.ndarray, what: str) -> np.ndarray:
     return out
 
 
-def positions(values: tuple, layout: Layout, what: str) -> list[list[float]]:
-    """The positions (the first 3 doubles of every element) of ``decode_values``'s flat
-    values of a counted layout (a PoseArray), as lists; ValueError if one is not finite."""
-    step = layout.doubles
-    rows = [list(values[i:i + 3]) for i in range(0, len(values), step)]
-    for row in rows:
-        for v in row:
-            if not math.isfinite(v):
-                raise ValueError(f'{what}: non-finite value in {rows}')
+def positions(block: np.ndarray, what: str) -> list[list[float]]:
+    """The positions (the first 3 doubles of every element) of a decoded counted layout's
+    block (a PoseArray) as lists of Python floats; ValueError if one is not finite."""
+    rows = block[:, :3].tolist()
+    isfinite = math.isfinite
+    for x, y, z in rows:
+        if not (isfinite(x) and isfinite(y) and isfinite(z)):
+            raise ValueError(f'{what}: non-finite value in {rows}')
     return rows
 
 
@@ -182,38 +181,40 @@ def diagnostic_statuses(raw: bytes, what: str) -> tuple[int, list]:
             raise ValueError(f'{what}: truncated DiagnosticArray')
         return unpack(raw, pos)[0], pos + 4
 
-    def string(pos: int) -> tuple[str, int]:
-        pos = (pos + 3) & -4
-        if pos + 4 > size:
-            raise ValueError(f'{what}: truncated DiagnosticArray')
-        start = pos + 4
-        end = start + unpack(raw, pos)[0]
-        if end <= start or end > size or raw[end - 1] != 0:
-            raise ValueError(f'{what}: malformed string in a DiagnosticArray')
+    def strings(pos: int, n: int) -> tuple[list[str], int]:
+        """n consecutive strings from ``pos``."""
+        out = []
+        for _ in range(n):
+            pos = (pos + 3) & -4
+            if pos + 4 > size:
+                raise ValueError(f'{what}: truncated DiagnosticArray')
+            start = pos + 4
+            pos = start + unpack(raw, pos)[0]
+            if pos <= start or pos > size or raw[pos - 1] != 0:
+                raise ValueError(f'{what}: malformed string in a DiagnosticArray')
+            out.append(raw[start:pos - 1])
         try:
-            return raw[start:end - 1].decode('utf-8'), end
+            return [b.decode('utf-8') for b in out], pos
         except UnicodeDecodeError:
             raise ValueError(f'{what}: a string that is not UTF-8') from None
 
     if size < _BASE + 12 or raw[:2] != _ENCAPSULATION:
         raise ValueError(f'{what}: not a little-endian CDR message of its type')
     sec, nanosec = _STAMP.unpack_from(raw, _BASE)
-    _, pos = string(_BASE + 8)  # frame_id
+    _, pos = strings(_BASE + 8, 1)  # frame_id
     count, pos = uint(pos)
     statuses = []
     for _ in range(count):
         if pos >= size:
             raise ValueError(f'{what}: truncated DiagnosticArray')
         level = raw[pos]
-        name, pos = string(pos + 1)
-        message, pos = string(pos)
-        hardware_id, pos = string(pos)
+        (name, message, hardware_id), pos = strings(pos + 1, 3)
         n_values, pos = uint(pos)
-        values = {}
-        for _ in range(n_values):
-            key, pos = string(pos)
-            values[key], pos = string(pos)
-        statuses.append((level, name, message, hardware_id, values))
+        if n_values > size:  # (each value takes at least 16 bytes)
+            raise ValueError(f'{what}: truncated DiagnosticArray')
+        texts, pos = strings(pos, 2 * n_values)
+        statuses.append((level, name, message, hardware_id,
+                         dict(zip(texts[::2], texts[1::2]))))
     return protocol.stamp_to_ns(sec, nanosec), statuses
 
 
@@ -230,30 +231,42 @@ def diagnostic_array_bytes(ns: int, name: str, message: str, values: dict,
     """The bytes of messages.diagnostic_array(ns, name, message, values, level, hardware_id)
     (one status, frame_id ''), written without building the message objects."""
     sec, nanosec = protocol.ns_to_stamp(ns)
-    out = bytearray(_DIAGNOSTIC_HEAD)
-    out += _STAMP.pack(sec, nanosec)
-    out += _ONE_STATUS  # frame_id '', 3 bytes of padding, 1 status
-    out += level
-    pack = _UINT.pack
-
-    def string(text: str) -> None:
-        data = text.encode('utf-8')
-        out.extend(_PADDING[-len(out) & 3])  # (len(out) - _BASE) % 4, _BASE = 4
-        out.extend(pack(len(data) + 1))
-        out.extend(data)
-        out.append(0)
-
-    string(name)
-    string(message)
-    string(hardware_id)
-    out.extend(_PADDING[-len(out) & 3])
-    out.extend(pack(len(values)))
+    parts = [_DIAGNOSTIC_HEAD, _STAMP.pack(sec, nanosec), _ONE_STATUS, level]
+    pos = _AFTER_LEVEL
+    texts = [name, message, hardware_id]
     for key, value in values.items():
-        string(key)
-        string(str(value))
-    return bytes(out)
+        texts.append(key)
+        texts.append(str(value))
+    count_at = 3  # the number of values comes after the status's three strings
+    for i, text in enumerate(texts):
+        if i == count_at:
+            pad = -pos & 3
+            parts.append(_PADDING[pad] + _UINT.pack(len(values)))
+            pos += pad + 4
+        chunk = _STRING_CHUNKS.get((text, pos & 3))
+        if chunk is None:
+            chunk = _string_chunk(text, pos)
+        parts.append(chunk)
+        pos += len(chunk)
+    if len(texts) == count_at:  # no values
+        parts.append(_PADDING[-pos & 3] + _UINT.pack(0))
+    return b''.join(parts)
+
+
+def _string_chunk(text: str, pos: int) -> bytes:
+    """A CDR string written at absolute offset ``pos``: padding to 4, length with the NUL,
+    the UTF-8 bytes, NUL. Remembered (up to a bound) for the texts that repeat (keys,
+    names, small numbers); the others are made again each time."""
+    data = text.encode('utf-8')
+    chunk = _PADDING[-pos & 3] + _UINT.pack(len(data) + 1) + data + b'\x00'
+    if len(_STRING_CHUNKS) < _STRING_CHUNKS_MAX:
+        _STRING_CHUNKS[(text, pos & 3)] = chunk
+    return chunk
 
 
 _DIAGNOSTIC_HEAD = _ENCAPSULATION + b'\x00\x00'
-_ONE_STATUS = _UINT.pack(1) + b'\x00' + b'\x00' * 3 + _UINT.pack(1)
+_ONE_STATUS = _UINT.pack(1) + b'\x00' + b'\x00' * 3 + _UINT.pack(1)  # frame_id '', 1 status
+_AFTER_LEVEL = len(_DIAGNOSTIC_HEAD) + _STAMP.size + len(_ONE_STATUS) + 1
 _PADDING = (b'', b'\x00', b'\x00\x00', b'\x00\x00\x00')
+_STRING_CHUNKS: dict[tuple[str, int], bytes] = {}
+_STRING_CHUNKS_MAX = 4096

@@ -108,12 +108,12 @@ class MetricsNode(Participant):
             self.closed(k)
 
     def _on_uav(self, raw: bytes) -> None:
-        self._take(self.take_values('uav_subsamples', raw, cdr.POSE_ARRAY, lambda values: (
-            cdr.positions(values, cdr.POSE_ARRAY, 'uav/subsamples')), self.L))
+        self._take(self.take_raw('uav_subsamples', raw, cdr.POSE_ARRAY, lambda block: (
+            cdr.positions(block, 'uav/subsamples')), self.L))
 
     def _on_target(self, raw: bytes) -> None:
-        self._take(self.take_values('target_subsamples', raw, cdr.POSE_ARRAY, lambda values: (
-            cdr.positions(values, cdr.POSE_ARRAY, 'target/subsamples')), self.L))
+        self._take(self.take_raw('target_subsamples', raw, cdr.POSE_ARRAY, lambda block: (
+            cdr.positions(block, 'target/subsamples')), self.L))
 
     def _on_ack(self, raw: bytes) -> None:
         self._take(self.take_diagnostic('channel_ack', raw, messages.ACK_STATUS, lambda values, _:
