@@ -165,8 +165,17 @@ def main(argv: list[str] | None = None) -> int:
             if probe:
                 row['graph_over_probe'] = (row['graph']['median_tti_per_s']
                                            / row['probe']['median_tti_per_s'])
+                # the CPU a TTI costs, all processes together: on a CPU-bound machine the
+                # throughput ratio tends to probe / graph of these, and they depend far less
+                # on what else runs (a shared machine's wall-time ratio swings run to run)
+                cpu = {name: sum(row[name]['cpu_us_per_tti'].values())
+                       for name in ('graph', 'probe')}
+                row['cpu_us_per_tti_total'] = cpu
+                row['probe_over_graph_cpu'] = cpu['probe'] / cpu['graph']
                 print(f'{mode:>13} {executor:>15} graph / probe = '
-                      f'{row["graph_over_probe"]:.2f}', flush=True)
+                      f'{row["graph_over_probe"]:.2f}; CPU us/TTI, all nodes: graph '
+                      f'{cpu["graph"]:.0f}, probe {cpu["probe"]:.0f} (probe / graph = '
+                      f'{row["probe_over_graph_cpu"]:.2f})', flush=True)
             results.append(row)
     payload = {
         'benchmark': 'ros_graph_ttis_per_second', 'episodes': args.episodes,

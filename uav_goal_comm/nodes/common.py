@@ -140,11 +140,20 @@ class SimNode(Node):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, 'diagnostics',
                                                      messages.OBSERVER_QOS)
         self._run_cpu_start_s: float | None = None  # process CPU time when the run started
-        self.run_cpu_s: float | None = None  # process CPU time from the start to finish()
+        #: process CPU time from the start of the run to this node's last TTI (mark_run_end)
+        self.run_cpu_s: float | None = None
 
     def mark_run_start(self) -> None:
         """The run has started: from now on this process's CPU time counts as the run's."""
         self._run_cpu_start_s = time.process_time()
+
+    def mark_run_end(self) -> None:
+        """This node's part of the run is over (a participant: its last TTI consumed and
+        sent; else at finish): the run's CPU time ends here, as the probe's does (bench_ros).
+        What follows happens once per run, not per TTI (waiting for 'finished', the
+        metrics summary, a first log line, which costs rclpy ~20 ms of CPU)."""
+        if self._run_cpu_start_s is not None and self.run_cpu_s is None:
+            self.run_cpu_s = time.process_time() - self._run_cpu_start_s
 
     # parameters ---------------------------------------------------------------------
 
@@ -261,7 +270,7 @@ class SimNode(Node):
         self.exit_code = exit_code
         self.reason = reason
         if self._run_cpu_start_s is not None:  # bench_ros reads this line
-            self.run_cpu_s = time.process_time() - self._run_cpu_start_s
+            self.mark_run_end()
             self.get_logger().info(f'{CPU_LINE} {self.run_cpu_s:.6f} s')
         if reason:
             log = self.get_logger().info if exit_code == 0 else self.get_logger().error
@@ -389,6 +398,7 @@ class Participant(SimNode):
     def _done(self) -> None:
         # every lock-step message of this node is sent and consumed: sim/done (the clock ends
         # the run when all five are in), then the final ledger, which counts it
+        self.mark_run_end()
         ns = self.tti_clock.stamp_ns(self.total_ttis - 1)
         self.done_pub.publish(Header(stamp=messages.stamp(ns), frame_id=self.role))
         self.publish_accounting(ns)

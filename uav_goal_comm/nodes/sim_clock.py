@@ -118,11 +118,13 @@ class SimClockNode(SimNode):
         self.ready[info.role] = info
 
     def _start(self) -> None:
+        # before the run's clocks start: a node's first log line costs rclpy ~20 ms of CPU
+        # (its caller lookup reads source files), and the participants wait for 'running'
+        self.get_logger().info(f'all participants matched; running {self.episodes} episodes '
+                               f'x {self.scenario.timing.episode_ttis} TTIs')
         self.started = True
         self.started_wall_s = time.monotonic()
         self.mark_run_start()
-        self.get_logger().info(f'all participants matched; running {self.episodes} episodes '
-                               f'x {self.scenario.timing.episode_ttis} TTIs')
         self.last_heard = {role: self.started_wall_s for role in protocol.PARTICIPANTS}
         self.progress = {role: 0 for role in protocol.PARTICIPANTS}
         self.k = 0
