@@ -161,7 +161,8 @@ class SimNode(Node):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, 'diagnostics',
                                                      messages.OBSERVER_QOS)
         self._run_cpu_start_s: float | None = None  # process CPU time when the run started
-        self.run_cpu_s: float | None = None  # process CPU time from the start to finish()
+        #: process CPU time from the start of the run to this node's last TTI (mark_run_end)
+        self.run_cpu_s: float | None = None
 
     def _resume_point(self) -> int:
         if not self.resume_from:
@@ -179,6 +180,14 @@ class SimNode(Node):
     def mark_run_start(self) -> None:
         """The run has started: from now on this process's CPU time counts as the run's."""
         self._run_cpu_start_s = time.process_time()
+
+    def mark_run_end(self) -> None:
+        """This node's part of the run is over (a participant: its last TTI consumed and
+        sent; else at finish): the run's CPU time ends here, as the probe's does (bench_ros).
+        What follows happens once per run, not per TTI (waiting for 'finished', the
+        metrics summary, a first log line, which costs rclpy ~20 ms of CPU)."""
+        if self._run_cpu_start_s is not None and self.run_cpu_s is None:
+            self.run_cpu_s = time.process_time() - self._run_cpu_start_s
 
     # parameters ---------------------------------------------------------------------
 
@@ -303,7 +312,7 @@ class SimNode(Node):
         self.exit_code = exit_code
         self.reason = reason
         if self._run_cpu_start_s is not None:  # bench_ros reads this line
-            self.run_cpu_s = time.process_time() - self._run_cpu_start_s
+            self.mark_run_end()
             self.get_logger().info(f'{CPU_LINE} {self.run_cpu_s:.6f} s')
         if reason:
             log = self.get_logger().info if exit_code == 0 else self.get_logger().error
@@ -471,6 +480,18 @@ class Participant(SimNode):
             return None
         return self._offer(key, k, value)
 
+    def take_values(self, key: str, raw: bytes, layout, parse, count: int = 1) -> int | None:
+        """``take_raw`` with the block as Python floats: ``parse(values)`` gets the count x
+        doubles float64 of a cdr.Layout message, flat (cdr.Layout.decode_values)."""
+        try:
+            ns, values = layout.decode_values(raw, protocol.TOPICS[key].name, count)
+            k = self.tti_clock.index(ns)
+            value = parse(values)
+        except ValueError as exc:
+            self.reject(key, str(exc))
+            return None
+        return self._offer(key, k, value)
+
     def take_diagnostic(self, key: str, raw: bytes, status: str, parse) -> int | None:
         """``take`` for a DiagnosticArray received as bytes: ``parse(values, k)`` gets the
         values of its status named ``status`` and the TTI its stamp names."""
@@ -510,6 +531,7 @@ class Participant(SimNode):
     def _done(self) -> None:
         # every lock-step message of this node is sent and consumed: sim/done (the clock ends
         # the run when all five are in), then the final ledger, which counts it
+        self.mark_run_end()
         ns = self.tti_clock.stamp_ns(self.total_ttis - 1)
         self.done_pub.publish(Header(stamp=messages.stamp(ns), frame_id=self.role))
         self.publish_accounting(ns)
