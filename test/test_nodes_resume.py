@@ -1,10 +1,12 @@
 """The ROS-free parts of respawn and resume: the episode record, the ledger at a resume point,
 the supervisor's verdict on an exit."""
 
+import io
 import json
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -116,3 +118,25 @@ def test_a_node_the_clock_declared_dead_is_judged_by_how_it_ends(tmp_path, monke
     assert (verdict is not None) == respawned
     if respawned:
         assert verdict[0] == ['metrics']
+
+
+@pytest.mark.parametrize('summary, code', [
+    ({'complete': True, 'failed': False}, 0),   # its part was done: the run counts
+    ({'complete': False, 'failed': True}, 1),
+    (None, 1),                                  # no summary at all
+])
+def test_a_node_that_does_not_exit_after_the_run_finished_is_killed(tmp_path, summary, code):
+    """The clock exited 0, a finished node hangs (seen once: stuck in rclpy's teardown):
+    after --grace it gets SIGKILL, and the run counts only with a complete summary."""
+    if summary is not None:
+        (tmp_path / 'summary.json').write_text(json.dumps(summary))
+    out = io.StringIO()
+    sup = supervisor.Supervisor(tmp_path, tmp_path, ['sim_clock', 'metrics'], [], grace_s=0.5,
+                                out=out)
+    sup.start_all = lambda resume: sup.procs.update(sim_clock=_child((0, 0.1)),
+                                                    metrics=_child(None))
+    start = time.monotonic()
+    assert sup.run() == code
+    assert time.monotonic() - start < 10
+    assert sup.procs['metrics'].poll() == -9
+    assert 'metrics did not exit within --grace 0.5 s: killed' in out.getvalue()

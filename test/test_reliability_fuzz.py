@@ -41,26 +41,30 @@ def check_fuzzed_accounting(clean: dict, fuzzed: dict, fuzz_counts: dict,
                             exact=COUNTED) -> tuple[int, int]:
     """Race-free by construction: on every ``exact`` topic each receiver accepted exactly
     what it accepted in the clean run (no fuzz message was taken: a duplicate of a legitimate
-    message may be taken in its place, then the original is rejected), and on every input
-    topic the fuzz reached it rejected more than in the clean run (the same where the fuzz
-    sent nothing) but at most the clean run's rejections plus the fuzz it was sent (a fuzz
-    message still queued when a node stopped, or sent after its last ledger, is not counted;
-    so no equality). Returns (rejections the fuzz caused, fuzz
-    deliveries = messages x their subscribers)."""
+    message may be taken in its place, then the original is rejected); on every input topic
+    each receiver rejected at least what it rejected in the clean run and at most that plus
+    the fuzz it was sent (a fuzz message still queued when a node stopped, or sent after its
+    last ledger, or before the fuzzer's writer matched it, is not counted; so no equality),
+    and the receivers together rejected more where the fuzz sent anything. Returns
+    (rejections the fuzz caused, fuzz deliveries = messages x their subscribers)."""
     delivered = _delivered(fuzz_counts)
     caused = expected = 0
     for key in INPUT_TOPICS:
+        caused_here = 0
         for role in protocol.TOPICS[key].subscribers:
             got, want = fuzzed[role]['received'][key], clean[role]['received'][key]
             if key in exact:
                 assert got['accepted'] == want['accepted'], (role, key, got, want)
-            # more than the clean run where the fuzz sent something; a topic the fuzzer's
-            # draws left alone (seen: no sim/status fuzz over 149 TTIs of a loaded run) equal
-            fuzzed_some = 1 if delivered[key] else 0
-            assert (want['rejected'] + fuzzed_some <= got['rejected']
-                    <= want['rejected'] + delivered[key]), (role, key, got, want, delivered[key])
-            caused += got['rejected'] - want['rejected']
+            assert want['rejected'] <= got['rejected'] <= want['rejected'] + delivered[key], (
+                role, key, got, want, delivered[key])
+            caused_here += got['rejected'] - want['rejected']
             expected += delivered[key]
+        # where the fuzz sent something, its subscribers together rejected more than in the
+        # clean run. Not each one: a fast run (200 TTIs in ~0.2 s) can end before the fuzzer's
+        # writer has matched one reader (seen: metrics got none of 198 statuses that the
+        # other four rejected); a topic the fuzzer's draws left alone stays equal
+        assert caused_here >= (1 if delivered[key] else 0), (key, caused_here, delivered[key])
+        caused += caused_here
     # /clock: the participants' guard drops the negative times before rclpy's TimeSource
     # (which would raise); the TimeSource reads /clock best effort with depth 1, so a burst
     # may overwrite some before they are read: at most what was sent, and some

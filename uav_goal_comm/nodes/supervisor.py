@@ -283,6 +283,7 @@ class Supervisor:
     def run(self) -> int:
         self.start_all(resume=False)
         finished = False  # a node exited 0: the run is over, nothing is respawned any more
+        finished_at = None
         try:
             while True:
                 if self.interrupted:
@@ -291,6 +292,7 @@ class Supervisor:
                 for role, code in self.poll():
                     if code == 0:
                         finished = True
+                        finished_at = finished_at or time.monotonic()
                         continue
                     blame = None if finished else self.culprits(role, code)
                     if blame is None:
@@ -307,9 +309,29 @@ class Supervisor:
                 else:
                     if len(self.codes) == len(self.procs):
                         return 0
+                    if finished_at is not None and (
+                            time.monotonic() - finished_at > self.grace_s):
+                        return self.reap_after_finish()
                 time.sleep(POLL_S)
         finally:
             self.record_restarts()
+
+    def reap_after_finish(self) -> int:
+        """The run finished (a node exited 0) but some node has not exited within the grace
+        time (seen once: a finished node stuck in rclpy's teardown). Its part is done, so it
+        gets SIGKILL, not SIGINT (on which metrics would write a partial summary over the
+        complete one); the run counts only if metrics' summary says it is complete."""
+        hung = self.alive()
+        self.kill_all()
+        try:
+            summary = json.loads((self.output_dir / 'summary.json').read_text())
+            complete = bool(summary.get('complete')) and not summary.get('failed')
+        except (OSError, ValueError):
+            complete = False
+        self.say(f'the run finished, but {", ".join(hung)} did not exit within --grace '
+                 f'{self.grace_s:g} s: killed (SIGKILL); summary.json '
+                 f'{"is complete" if complete else "is missing or incomplete: the run fails"}')
+        return 0 if complete else EXIT_ABORTED
 
     def record_restarts(self) -> None:
         """Add the restarts (with the TTI each resumed at, from the clock's log) to
