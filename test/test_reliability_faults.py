@@ -11,6 +11,8 @@ import subprocess
 import time
 
 import pytest
+from run_files import alive
+from run_files import pids
 
 from uav_goal_comm.core.config import load_scenario
 from uav_goal_comm.core.policies import PController
@@ -75,19 +77,6 @@ def test_a_message_lost_inside_the_emulation_fails_the_run_and_names_it(ros_doma
         "messages lost inside the emulation: {'uav/pose -> channel': 1}"]
 
 
-def _pids(out):
-    return {line.split()[0]: int(line.split()[1])
-            for line in (out / 'pids').read_text().splitlines()}
-
-
-def _alive(pid):
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
-
-
 def _records(out):
     return [json.loads(line) for line in (out / 'ttis.jsonl').read_text().splitlines()
             if line.endswith('}')]
@@ -107,8 +96,8 @@ def test_sigkill_of_any_node_mid_run(tmp_path, ros_domain_id, role):
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline, 'the run did not get going'
             time.sleep(0.05)
-        pids = _pids(out)
-        os.kill(pids[role], signal.SIGKILL)
+        started = pids(out)
+        os.kill(started[role], signal.SIGKILL)
         killed_at = time.time()
         stdout, stderr = proc.communicate(timeout=120)
     finally:
@@ -116,7 +105,7 @@ def test_sigkill_of_any_node_mid_run(tmp_path, ros_domain_id, role):
             proc.kill()
     assert proc.returncode == 1, stdout + stderr
     assert f'{role} exited with code 137' in stderr
-    assert [r for r, pid in pids.items() if _alive(pid)] == []  # run_all stopped the rest
+    assert [r for r, pid in started.items() if alive(pid)] == []  # run_all stopped the rest
     logs = {r: (out / f'{r}.log').read_text() for r in ROLES}
     if role == protocol.CLOCK:  # the participants notice the clock's silence themselves
         for r in protocol.PARTICIPANTS:

@@ -19,6 +19,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from run_files import alive
 
 from uav_goal_comm.nodes.fuzzer import FuzzerNode
 from uav_goal_comm.nodes.inprocess import NODE_CLASSES
@@ -93,14 +94,6 @@ def _records(out):
     return sum(1 for line in path.read_text().splitlines() if line.endswith('}'))
 
 
-def _alive(pid):
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
-
-
 @pytest.mark.parametrize('target,signum', [('metrics', signal.SIGINT),
                                            ('sim_clock', signal.SIGTERM),
                                            ('run_all', signal.SIGINT)])
@@ -126,7 +119,7 @@ def test_a_signal_mid_run_leaves_a_summary_marked_incomplete(tmp_path, ros_domai
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode != 0, stdout + stderr
-    assert [r for r, pid in pids.items() if _alive(pid)] == []
+    assert [r for r, pid in pids.items() if alive(pid)] == []
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['complete'] is False and summary['failed'] is True, summary['failure']
     name = signal.Signals(signum).name

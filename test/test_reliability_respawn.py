@@ -14,6 +14,8 @@ import time
 
 import numpy as np
 import pytest
+from run_files import alive
+from run_files import pids
 
 from uav_goal_comm.core.config import load_scenario
 from uav_goal_comm.core.policies import PController
@@ -49,23 +51,6 @@ def _records_count(out):
         return 0
 
 
-def _pids(out):
-    """role -> pid of its latest process (the supervisor appends one line per start)."""
-    pids = {}
-    for line in (out / 'pids').read_text().splitlines():
-        role, pid = line.split()
-        pids[role] = int(pid)
-    return pids
-
-
-def _alive(pid):
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
-
-
 def _wait_for(out, proc, ttis, deadline_s=120.0):
     deadline = time.monotonic() + deadline_s
     while _records_count(out) < ttis:
@@ -89,11 +74,11 @@ def _kill_at(out, proc, kills, sig=signal.SIGKILL):
     sent = []
     for role, tti in kills:
         _wait_for(out, proc, tti)
-        pid = _pids(out)[role]
+        pid = pids(out)[role]
         while any(pid == p for _, p, _ in sent):  # the graph is still being restarted
             assert proc.poll() is None, proc.communicate()
             time.sleep(0.05)
-            pid = _pids(out)[role]
+            pid = pids(out)[role]
         _wait_for(out, proc, tti)
         os.kill(pid, sig)
         sent.append((role, pid, time.time()))
@@ -144,14 +129,14 @@ def test_sigkill_of_any_node_at_a_random_tti_resumes_with_identical_records(
     assert 'killed by SIGKILL' in noticed[0][2]
     latency_s = noticed[0][3] - killed_at
     assert latency_s < DETECTION_S, f'SIGKILL of {role} noticed after {latency_s:.3f} s'
-    assert not _alive(pid)
+    assert not alive(pid)
     summary = _check_same_as_clean(out, clean_run)
     (restart,) = summary['restarts']
     assert restart['roles'] == [role] and restart['pid'] == pid
     # resumed at an episode start, no later than the episode the kill cut
     assert restart['resumed_at_tti'] % EPISODE_TTIS == 0
     assert restart['resumed_at_tti'] <= _resumed_bound(tti)
-    assert [r for r, p in _pids(out).items() if _alive(p)] == []
+    assert [r for r, p in pids(out).items() if alive(p)] == []
 
 
 def _resumed_bound(tti):
@@ -219,7 +204,7 @@ def test_sigstop_past_the_liveness_timeout_is_killed_and_resumed(tmp_path, ros_d
         pass  # already killed by the supervisor
     stdout, stderr = _finish(proc)
     assert proc.returncode == 0, stdout + stderr
-    assert not _alive(pid)
+    assert not alive(pid)
     summary = _check_same_as_clean(out, clean_run)
     (restart,) = summary['restarts']
     # seen stopped; or, if the clock's abort came after the SIGCONT (a loaded machine), seen
@@ -239,7 +224,7 @@ def test_the_run_fails_once_the_respawns_are_spent(tmp_path, ros_domain_id):
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['complete'] is False and summary['failed'] is True
     assert len(summary['restarts']) == 1
-    assert [r for r, p in _pids(out).items() if _alive(p)] == []
+    assert [r for r, p in pids(out).items() if alive(p)] == []
 
 
 def _in_process(out, domain_id, episodes, resume_from=''):

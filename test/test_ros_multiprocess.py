@@ -9,6 +9,7 @@ import sys
 import time
 
 import pytest
+from run_files import alive
 
 from uav_goal_comm.core.actions import ActionSpace
 from uav_goal_comm.core.config import load_scenario
@@ -74,14 +75,6 @@ def test_run_all_dqn_under_a_namespace_equals_core_env(tmp_path, ros_domain_id):
     assert len({r['k_max'] for r in records}) > 1  # the network varies K_max
 
 
-def _alive(pid):
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
-
-
 def test_ctrl_c_stops_every_node(tmp_path, ros_domain_id):
     cmd = ['bash', str(RUN_ALL), '--domain-id', str(ros_domain_id), '--output-dir',
            str(tmp_path), '--episodes', '100000']
@@ -97,7 +90,7 @@ def test_ctrl_c_stops_every_node(tmp_path, ros_domain_id):
         pids = {line.split()[0]: int(line.split()[1])
                 for line in (tmp_path / 'pids').read_text().splitlines()}
         assert set(pids) == {'sim_clock', 'channel', 'uav', 'target', 'metrics', 'bs_agent',
-                             'recorder'} and all(_alive(p) for p in pids.values())
+                             'recorder'} and all(alive(p) for p in pids.values())
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
     finally:
@@ -105,7 +98,7 @@ def test_ctrl_c_stops_every_node(tmp_path, ros_domain_id):
             proc.kill()
     assert proc.returncode != 0
     assert 'interrupted' in err
-    assert [name for name, pid in pids.items() if _alive(pid)] == []
+    assert [name for name, pid in pids.items() if alive(pid)] == []
     assert (tmp_path / 'bag' / 'metadata.yaml').is_file()  # the interrupted run's bag is closed
 
 
