@@ -1,5 +1,6 @@
 """Helpers of the multi-process tests: the processes run_all.sh started (its `pids` file)."""
 
+import json
 import os
 from pathlib import Path
 
@@ -20,3 +21,31 @@ def pids(out: Path) -> dict[str, int]:
         role, pid = line.split()
         found[role] = int(pid)
     return found
+
+
+def short_run_params(out: Path) -> Path:
+    """A second params file for a 10-TTI, one-episode graph with metrics writing into
+    ``out`` (it overrides the node sections of the first; a -p would not)."""
+    path = out / 'run_params.yaml'
+    path.write_text("/**:\n  ros__parameters:\n    scenario_overrides: "
+                    "['timing.episode_ttis=10']\n/**/sim_clock:\n  ros__parameters:\n"
+                    f"    episodes: 1\n/**/metrics:\n  ros__parameters:\n"
+                    f"    output_dir: '{out}'\n")
+    return path
+
+
+def finish_short_run(procs: dict, out: Path) -> None:
+    """Wait for the nodes of a short_run_params graph (``procs``: node -> Popen, stdout
+    piped); each must exit 0 and the summary hold all 10 TTIs, nothing rejected. Kills what
+    is left either way."""
+    try:
+        for node, proc in procs.items():
+            text, _ = proc.communicate(timeout=240)
+            assert proc.returncode == 0, f'{node}: {text}'
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['ttis'] == 10 and summary['rejected_messages'] == 0

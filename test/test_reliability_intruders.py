@@ -49,6 +49,14 @@ def _clock_reason(run):
     return run.nodes['sim_clock'].reason
 
 
+def _assert_completed_unchanged(run):
+    """Every node exited 0 and the records equal the core env's (EPISODES, P-controller)."""
+    assert set(run.exit_codes.values()) == {0}, (run.exit_codes, _clock_reason(run))
+    scenario = load_scenario(None, OVERRIDES)
+    assert first_difference(run.records, reference_records(
+        scenario, PController(scenario), EPISODES)) is None
+
+
 def test_an_extra_publisher_before_the_start_refuses_the_run(ros_domain_id):
     run = _run(ros_domain_id, before_spin=lambda nodes, context: [
         _pose_publisher(context, 'intruder')])
@@ -141,10 +149,7 @@ def test_a_forged_finished_is_refused_by_every_participant(ros_domain_id):
     # the clock lets the forger through: the participants' own check is what stops it
     run, forger = _forged_run(ros_domain_id, {'tolerated_publishers': ['forger']}, EPISODES)
     assert forger.sent >= 1
-    assert set(run.exit_codes.values()) == {0}, (run.exit_codes, _clock_reason(run))
-    scenario = load_scenario(None, OVERRIDES)
-    assert first_difference(run.records, reference_records(
-        scenario, PController(scenario), EPISODES)) is None
+    _assert_completed_unchanged(run)
     for role in protocol.PARTICIPANTS:
         assert run.nodes[role].accounting['status']['rejected'] >= 1, role
 
@@ -182,10 +187,7 @@ def test_inputs_before_the_start_are_ignored_and_counted(ros_domain_id):
     run = _run(ros_domain_id, {'tolerated_publishers': ['early']}, EPISODES, PATIENT_S,
                before_spin=before_spin)
     assert shots[0].sent == 1
-    assert set(run.exit_codes.values()) == {0}, (run.exit_codes, _clock_reason(run))
-    scenario = load_scenario(None, OVERRIDES)
-    assert first_difference(run.records, reference_records(
-        scenario, PController(scenario), EPISODES)) is None
+    _assert_completed_unchanged(run)
     for role in ('bs_agent', 'channel'):
         counts = run.nodes[role].accounting['uav_pose']
         assert counts == {'accepted': EPISODES * 20, 'rejected': 1, 'early': 1}, (role, counts)
@@ -225,10 +227,7 @@ def test_a_well_stamped_message_from_an_unannounced_writer_is_rejected(ros_domai
     run = _run(ros_domain_id, {'tolerated_publishers': ['echo']}, EPISODES, PATIENT_S,
                before_spin=before_spin)
     assert echoes[0].sent == 50
-    assert set(run.exit_codes.values()) == {0}, (run.exit_codes, _clock_reason(run))
-    scenario = load_scenario(None, OVERRIDES)
-    assert first_difference(run.records, reference_records(
-        scenario, PController(scenario), EPISODES)) is None
+    _assert_completed_unchanged(run)
     for role in ('bs_agent', 'channel'):
         counts = run.nodes[role].accounting['uav_pose']
         assert counts['accepted'] == EPISODES * 20, (role, counts)

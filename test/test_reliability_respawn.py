@@ -3,6 +3,7 @@ stopped (SIGSTOP past liveness_timeout_s) mid-run is noticed, the graph restarts
 whole episode, and the run ends with exit 0 and the records of a clean run, byte for byte;
 once the respawns are spent the run fails as before."""
 
+import contextlib
 import json
 import os
 from pathlib import Path
@@ -144,8 +145,17 @@ def _resumed_bound(tti):
     return (tti // EPISODE_TTIS + 4) * EPISODE_TTIS
 
 
-def _burners(count=2):
-    return [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(count)]
+@contextlib.contextmanager
+def _cores_busy(count=2):
+    """Two CPU burners (both cores busy) for the duration of the block."""
+    burners = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+               for _ in range(count)]
+    try:
+        yield
+    finally:
+        for b in burners:
+            b.kill()
+            b.wait()
 
 
 def test_several_kills_in_one_run_with_both_cores_busy(tmp_path, ros_domain_id, clean_run):
@@ -155,16 +165,11 @@ def test_several_kills_in_one_run_with_both_cores_busy(tmp_path, ros_domain_id, 
     ttis = sorted(int(t) for t in rng.choice(np.arange(60, EPISODES * EPISODE_TTIS - 200,
                                                        EPISODE_TTIS * 2), 3, replace=False))
     roles = [ROLES[i] for i in rng.integers(0, len(ROLES), 3)]
-    burners = _burners()
-    try:
+    with _cores_busy():
         out = tmp_path / 'run'
         proc = _start(out, ros_domain_id, '--no-record', '--max-restarts', '3')
         sent = _kill_at(out, proc, list(zip(roles, ttis)))
         stdout, stderr = _finish(proc)
-    finally:
-        for b in burners:
-            b.kill()
-            b.wait()
     assert proc.returncode == 0, stdout + stderr
     noticed = _noticed(stderr)
     assert [(r, p) for r, p, _, _ in noticed] == [(r, p) for r, p, _ in sent], stderr
@@ -175,15 +180,10 @@ def test_several_kills_in_one_run_with_both_cores_busy(tmp_path, ros_domain_id, 
 
 
 def test_no_false_alarm_with_both_cores_busy(tmp_path, ros_domain_id, clean_run):
-    burners = _burners()
-    try:
+    with _cores_busy():
         out = tmp_path / 'run'
         proc = _start(out, ros_domain_id, '--no-record')
         stdout, stderr = _finish(proc)
-    finally:
-        for b in burners:
-            b.kill()
-            b.wait()
     assert proc.returncode == 0, stdout + stderr
     assert _noticed(stderr) == []
     assert _check_same_as_clean(out, clean_run)['restarts'] == []

@@ -7,7 +7,6 @@ the topic table in docs/ros_graph.md), `ros2 param get` and `ros2 topic hz`.
 One long run_all.sh graph is shared by the module (it is stopped at the end); every ros2
 call uses --no-daemon, so no ros2 daemon is left behind."""
 
-import json
 import os
 from pathlib import Path
 import re
@@ -17,6 +16,8 @@ import sys
 import time
 
 import pytest
+from run_files import finish_short_run
+from run_files import short_run_params
 
 from uav_goal_comm.nodes import protocol
 
@@ -227,12 +228,7 @@ def test_ros2_run_starts_every_node(tmp_path, ros_domain_id):
     assert prefix.stdout.strip() == str(VENV), prefix.stdout + prefix.stderr
     executables = ros2(env, 'pkg', 'executables', 'uav_goal_comm').stdout.split()
     assert set(NODES) <= set(executables[1::2]), executables
-    # a second params file: it overrides the node sections of the first (a -p would not)
-    run_params = tmp_path / 'run_params.yaml'
-    run_params.write_text("/**:\n  ros__parameters:\n    scenario_overrides: "
-                          "['timing.episode_ttis=10']\n/**/sim_clock:\n  ros__parameters:\n"
-                          f"    episodes: 1\n/**/metrics:\n  ros__parameters:\n"
-                          f"    output_dir: '{tmp_path}'\n")
+    run_params = short_run_params(tmp_path)
     params = ['--ros-args', '--params-file', str(ROOT / 'config' / 'ros_params.yaml'),
               '--params-file', str(run_params)]
     procs = {}
@@ -240,14 +236,4 @@ def test_ros2_run_starts_every_node(tmp_path, ros_domain_id):
         procs[node] = subprocess.Popen([str(ROS2), 'run', 'uav_goal_comm', node, *params],
                                        env=env, stdout=subprocess.PIPE,
                                        stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
-    try:
-        for node, proc in procs.items():
-            out, _ = proc.communicate(timeout=240)
-            assert proc.returncode == 0, f'{node}: {out}'
-    finally:
-        for proc in procs.values():
-            if proc.poll() is None:
-                proc.kill()
-                proc.communicate()
-    summary = json.loads((tmp_path / 'summary.json').read_text())
-    assert summary['ttis'] == 10 and summary['rejected_messages'] == 0
+    finish_short_run(procs, tmp_path)

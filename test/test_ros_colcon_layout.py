@@ -11,6 +11,7 @@ import sys
 
 from ament_index_python.packages import get_package_prefix
 import pytest
+from run_files import finish_short_run
 
 ROOT = Path(__file__).resolve().parents[1]
 COLCON = Path(sys.executable).parent / 'colcon'
@@ -134,13 +135,9 @@ def test_real_ros2_cli_on_the_colcon_install(colcon_prefix, tmp_path, ros_domain
             procs[node] = subprocess.Popen([str(ROS2), 'run', 'uav_goal_comm', node, *params],
                                            env=env, stdout=subprocess.PIPE,
                                            stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
-        for node, proc in procs.items():
-            out, _ = proc.communicate(timeout=240)
-            assert proc.returncode == 0, f'{node}: {out}'
-    finally:
+    except BaseException:
         for proc in procs.values():
-            if proc.poll() is None:
-                proc.kill()
-                proc.communicate()
-    summary = json.loads((tmp_path / 'summary.json').read_text())
-    assert summary['ttis'] == 10 and summary['rejected_messages'] == 0
+            proc.kill()
+            proc.communicate()
+        raise
+    finish_short_run(procs, tmp_path)

@@ -471,22 +471,18 @@ class Participant(SimNode):
     def take_raw(self, key: str, raw: bytes, layout, parse, count: int = 1) -> int | None:
         """``take`` for a message received as bytes of a cdr.Layout: ``parse(block)`` gets
         its float64 block (count, doubles) and returns the value or raises ValueError."""
-        try:
-            ns, block = layout.decode(raw, protocol.TOPICS[key].name, count)
-            k = self.tti_clock.index(ns)
-            value = parse(block)
-        except ValueError as exc:
-            self.reject(key, str(exc))
-            return None
-        return self._offer(key, k, value)
+        return self._take_layout(key, raw, layout.decode, parse, count)
 
     def take_values(self, key: str, raw: bytes, layout, parse, count: int = 1) -> int | None:
         """``take_raw`` with the block as Python floats: ``parse(values)`` gets the count x
         doubles float64 of a cdr.Layout message, flat (cdr.Layout.decode_values)."""
+        return self._take_layout(key, raw, layout.decode_values, parse, count)
+
+    def _take_layout(self, key: str, raw: bytes, decode, parse, count: int) -> int | None:
         try:
-            ns, values = layout.decode_values(raw, protocol.TOPICS[key].name, count)
+            ns, decoded = decode(raw, protocol.TOPICS[key].name, count)
             k = self.tti_clock.index(ns)
-            value = parse(values)
+            value = parse(decoded)
         except ValueError as exc:
             self.reject(key, str(exc))
             return None
