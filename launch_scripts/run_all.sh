@@ -147,6 +147,7 @@ q() { [[ $1 != *"'"* ]] || die "quotes are not allowed in '$1'"; printf "'%s'" "
   echo '  ros__parameters:'
   echo "    extra_subscribers: $record"  # publishers wait for the recorder too
   echo "    observer_subscribers: $wait_subscribers"  # and for --wait-subscribers
+  echo "    viz_subscribers: $viz"  # the pose publishers wait for viz (--viz)
   if [[ ${#overrides[@]} -gt 0 ]]; then
     list=''
     for o in "${overrides[@]}"; do
@@ -166,6 +167,9 @@ q() { [[ $1 != *"'"* ]] || die "quotes are not allowed in '$1'"; printf "'%s'" "
     for t in "${tolerated[@]}"; do list+="${list:+, }$(q "$t")"; done
     echo "    tolerated_publishers: [$list]"
   fi
+  echo '/**/viz:'
+  echo '  ros__parameters:'
+  echo "    markers_subscribers: $record"  # viz reads the poses once the recorder hears it
   echo '/**/bs_agent:'
   echo '  ros__parameters:'
   echo "    policy: $(q "$policy")"
@@ -243,7 +247,7 @@ if [[ $record == 1 ]]; then  # every publisher waits for it (extra_subscribers: 
   pid_of[recorder]=$!
   echo "recorder ${pid_of[recorder]}" >>"$output_dir/pids"
 fi
-if [[ $viz == 1 ]]; then  # an observer: nobody waits for it; stopped with the recorder
+if [[ $viz == 1 ]]; then  # an observer, stopped with the recorder; the pose publishers wait for it
   "$bin_dir/viz" "${ros_args[@]}" >"$output_dir/viz.log" 2>&1 &
   pid_of[viz]=$!
   echo "viz ${pid_of[viz]}" >>"$output_dir/pids"

@@ -32,8 +32,9 @@ from uav_goal_comm.experiments.plot_cli import PLOTS
 from uav_goal_comm.nodes import protocol
 
 ROOT = Path(__file__).resolve().parents[1]
-# 1,000 TTIs: long enough (about a second on a quiet machine) for viz, which publishes at
-# most 25 times a second, to reach the recorder during the run
+# 1,000 TTIs (about a second on a quiet machine). viz publishes at most 25 times a second; its
+# first array cannot be missed: the pose publishers wait for viz, and viz reads the poses only
+# once the recorder hears viz/markers (a CI run once recorded none, before that rule)
 EPISODES = 50
 
 

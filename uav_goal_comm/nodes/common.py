@@ -139,6 +139,11 @@ class SimNode(Node):
             f'one message would leave the others waiting; during the run it is a heartbeat '
             f'every {HEARTBEAT_PERIOD_S} s, which a late observer still sees', low=0, high=15,
             read_only=True)
+        self.viz_subscribers = self.param(
+            'viz_subscribers', 0, 'viz observers (run_all.sh --viz) the publishers of '
+            f'{", ".join(protocol.TOPICS[k].name for k in protocol.VIZ_INPUTS)} wait for '
+            'before the run starts, so even a short run is drawn', low=0, high=16,
+            read_only=True)
         self.resume_from = self.param(
             'resume_from', '', "the episode record (ttis.jsonl) of an interrupted run to "
             "resume ('' = a new run; run_all.sh sets it when it restarts the graph): the run "
@@ -256,6 +261,8 @@ class SimNode(Node):
             count = publishes.get(key, 0) + self.extra_subscribers + self.own_readers.get(key, 0)
             if key != 'ready':
                 count += self.observer_subscribers
+            if key in protocol.VIZ_INPUTS:
+                count += self.viz_subscribers
             if count:
                 got = self._publishers_by_key[key].get_subscription_count()
                 if got < count:

@@ -60,6 +60,11 @@ MAX_STAMP_NS = (2 ** 31 - 1) * NS_PER_S + NS_PER_S - 1
 #: model number: the results do not depend on it
 TARGET_LEAD_TTIS = 4
 
+#: the topics the viz observer reads (keys of TOPICS). Under run_all.sh --viz their
+#: publishers wait for it before the start (parameter viz_subscribers), so a run, however
+#: short, is drawn
+VIZ_INPUTS = ('uav_pose', 'target_odom')
+
 
 class Topic(NamedTuple):
     name: str          #: relative topic name (a namespace applies), except /clock

@@ -2,10 +2,15 @@
 (green cube), the UAV (blue sphere), the target (red sphere) and the d_th circle around the
 target (grey line strip), in the ``world`` frame, metres.
 
-An observer, off the lock-step path: no node waits for it, it only reads ``uav/pose`` and
+An observer, off the lock-step path: no node waits for its messages, it only reads ``uav/pose`` and
 ``target/odom`` (the positions at the start of each TTI) and publishes at most ``rate_hz``
 times per wall second (the latest poses), so it does not slow the run down. run_all.sh
 starts it with ``--viz`` (off by default).
+
+So that even a run of a second is drawn (and recorded), run_all.sh --viz makes the publishers
+of the poses wait for viz (their parameter ``viz_subscribers``), and with --record viz reads
+the poses only once the recorder is subscribed to ``viz/markers`` (``markers_subscribers``):
+the graph then starts only after both links exist.
 """
 
 from __future__ import annotations
@@ -68,6 +73,12 @@ class Viz(Node):
         self.rate_hz = self.declare_parameter('rate_hz', 25.0).value
         if not (0 < self.rate_hz <= 1000):
             raise ValueError(f'parameter rate_hz: {self.rate_hz} is not in (0, 1000]')
+        #: subscribers of viz/markers (run_all.sh --record: the recorder) to wait for before
+        #: reading the poses
+        self.markers_subscribers = self.declare_parameter('markers_subscribers', 0).value
+        if not (0 <= self.markers_subscribers <= 16):
+            raise ValueError(f'parameter markers_subscribers: {self.markers_subscribers} is '
+                             'not in [0, 16]')
         scenario = load_scenario(scenario_file or None, [o for o in overrides if o])
         self.bs_m = scenario.geometry.bs_position_m
         self.d_th_m = scenario.task.distance_threshold_m
@@ -75,10 +86,22 @@ class Viz(Node):
         self._last_s = 0.0
         self.published = 0
         self.pub = self.create_publisher(MarkerArray, 'viz/markers', 10)
+        self.reading = False
+        self._wait_timer = self.create_timer(0.05, self._read_when_heard)
+        self._read_when_heard()
+
+    def _read_when_heard(self) -> None:
+        """Subscribe to the poses once viz/markers has its markers_subscribers."""
+        if self.reading or self.pub.get_subscription_count() < self.markers_subscribers:
+            return
+        self.reading = True
+        self.destroy_timer(self._wait_timer)
         self.create_subscription(PoseStamped, protocol.TOPICS['uav_pose'].name,
                                  self._on_uav, VIZ_INPUT_QOS)
         self.create_subscription(Odometry, protocol.TOPICS['target_odom'].name,
                                  self._on_target, VIZ_INPUT_QOS)
+        self.get_logger().info(f'viz/markers has {self.pub.get_subscription_count()} '
+                               'subscribers; reading the poses')
 
     def _on_uav(self, msg: PoseStamped) -> None:
         p = msg.pose.position
