@@ -110,7 +110,10 @@ def test_fuzzed_in_process_run_equals_the_clean_run(ros_domain_id):
 
 
 def test_fuzzer_process_against_run_all(tmp_path, ros_domain_id):
-    episodes = 10
+    # 2,000 TTIs: the fuzzer creates its endpoints only once the run has started (the
+    # participants match by count), and a run of 200 TTIs once ended before they matched
+    # (CI rehearsal: fuzzed_ttis 0)
+    episodes = 100
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id))
     out = tmp_path / 'run'
     run = subprocess.Popen(
