@@ -16,7 +16,9 @@ torch = pytest.importorskip('torch')
 from uav_goal_comm.rl.checkpoint import CheckpointError  # noqa: E402
 from uav_goal_comm.rl.checkpoint import load_checkpoint  # noqa: E402
 from uav_goal_comm.rl.deepp_plus import DeepPPlusConfig  # noqa: E402
+from uav_goal_comm.rl.deepp_plus import DualPrice  # noqa: E402
 from uav_goal_comm.rl.deepp_plus import front_margin  # noqa: E402
+from uav_goal_comm.rl.deepp_plus import PricedReplay  # noqa: E402
 from uav_goal_comm.rl.deepp_plus import residual_spec  # noqa: E402
 from uav_goal_comm.rl.deepp_plus import ResidualActions  # noqa: E402
 from uav_goal_comm.rl.deepp_plus import step_reward  # noqa: E402
@@ -35,6 +37,8 @@ def test_cost_aware_reward_by_hand():
     expected = (1.0 + np.exp(-1.0) - 1.0) / 2 - 0.05 * 3
     assert step_reward(step, 2.0, 0.05) == pytest.approx([expected])
     assert step_reward(step, 2.0, 0.0) == pytest.approx([np.exp(-1.0) / 2])
+    # goal-aligned: the share of sub-samples within d_th (1 of 2), priced the same way
+    assert step_reward(step, 2.0, 0.05, 'success') == pytest.approx([0.5 - 0.15])
 
 
 def test_front_margin_is_against_the_cheapest_point_with_at_least_the_airtime():
@@ -42,6 +46,56 @@ def test_front_margin_is_against_the_cheapest_point_with_at_least_the_airtime():
     assert front_margin(0.91, 1.6, front) == pytest.approx(0.01)   # beats (1.7, 0.90)
     assert front_margin(0.91, 1.8, front) == pytest.approx(-0.01)  # must beat (2.1, 0.92)
     assert front_margin(0.99, 2.5, front) == -1.0                  # costlier than the front
+    # with 0.05 tx/TTI of slack, 1.68 must beat (2.1, 0.92), not (1.7, 0.90)
+    assert front_margin(0.91, 1.68, front) == pytest.approx(0.01)
+    assert front_margin(0.91, 1.68, front, slack=0.05) == pytest.approx(-0.01)
+    assert front_margin(0.91, 1.6, front, slack=0.05) == pytest.approx(0.01)
+
+
+def test_dual_price_rises_above_the_target_airtime_and_falls_below_it():
+    dual = DualPrice(target=1.5, learning_rate=0.1, smoothing=1.0, price=0.05)
+    greedy = np.array([True, True, False])
+    # the exploring episode (10 repetitions) is not the greedy policy's airtime
+    assert dual.update(np.array([2, 2, 10]), greedy) == pytest.approx(0.05 + 0.1 * 0.5)
+    assert dual.airtime == pytest.approx(2.0)
+    assert dual.update(np.array([1, 1, 10]), greedy) == pytest.approx(0.1 - 0.1 * 0.5)
+    # projected: the price never goes below 0
+    assert dual.update(np.array([1, 1, 1]), greedy) == 0.0
+    # no greedy episode in the batch: nothing to learn from, the price stays
+    assert dual.update(np.array([5, 5, 5]), np.zeros(3, dtype=bool)) == 0.0
+    # the moving average: smoothing 0.5 moves the airtime half way to the new batch
+    slow = DualPrice(target=1.0, learning_rate=1.0, smoothing=0.5, price=0.0)
+    slow.update(np.array([1.0]), np.array([True]))
+    slow.update(np.array([3.0]), np.array([True]))
+    assert slow.airtime == pytest.approx(2.0) and slow.price == pytest.approx(1.0)
+
+
+def test_priced_replay_prices_every_sample_at_the_current_lambda():
+    replay = PricedReplay(8, 1, price=0.0)
+    replay.add(np.zeros((2, 1)), np.array([0, 1]), np.array([0.5, 0.5]), np.zeros((2, 1)),
+               np.array([1, 3]))
+    rng = np.random.default_rng(0)
+    sample = replay.sample(16, rng)
+    assert set(sample.rewards.tolist()) == {0.5}
+    replay.price = 0.1  # the same stored transitions, re-priced when sampled
+    sample = replay.sample(16, rng)
+    expected = np.where(sample.actions == 0, 0.5 - 0.1 * 1, 0.5 - 0.1 * 3)
+    assert sample.rewards == pytest.approx(expected)
+    with pytest.raises(ValueError, match='transmissions'):
+        replay.add(np.zeros((1, 1)), np.array([0]), np.array([0.5]), np.zeros((1, 1)))
+
+
+@pytest.mark.parametrize('overrides, named', [
+    ({'target_airtime': -1.0}, r'target_airtime=-1\.0'),
+    ({'target_airtime': float('nan')}, 'target_airtime=nan'),
+    ({'dual_learning_rate': -0.1}, r'dual_learning_rate=-0\.1'),
+    ({'dual_smoothing': 0.0}, r'dual_smoothing=0\.0'),
+    ({'selection_airtime_slack': -0.01}, r'selection_airtime_slack=-0\.01'),
+    ({'reward': 'succes'}, "reward='succes' \\(one of value, success\\)"),
+])
+def test_bad_constrained_config_values_are_named(overrides, named):
+    with pytest.raises(ValueError, match=named):
+        DeepPPlusConfig().with_overrides(overrides)
 
 
 def test_residual_actions_stay_in_the_paper_set():
@@ -105,6 +159,22 @@ def test_the_airtime_price_is_learned():
     tx = [evaluate_policy(r.policy(), scenario, 200, [2.0], batch_size=200
                           ).transmissions_per_tti for r in (free, priced)]
     assert tx[1] < tx[0] - 0.3, tx
+
+
+def test_the_dual_price_follows_a_target_airtime_in_training():
+    # a target below what the unpriced policy spends: lambda must rise from 0 during
+    # training, and the priced agent must spend less than an unpriced one
+    scenario = load_scenario()
+    short = SHORT | {'residual_velocity': False, 'total_updates': 400, 'eval_interval': 400,
+                     'epsilon_start': 0.2}
+    free, dual = (train_plus(scenario, DeepPPlusConfig().with_overrides(short | extra),
+                             seed=3, validation_seed=1000)
+                  for extra in ({}, {'target_airtime': 1.2, 'dual_learning_rate': 0.01}))
+    assert free.history[-1]['price'] == 0.0
+    assert dual.history[-1]['price'] > 0.02, dual.history
+    tx = [evaluate_policy(r.policy(), scenario, 200, [2.0], batch_size=200
+                          ).transmissions_per_tti for r in (free, dual)]
+    assert tx[1] < tx[0] - 0.2, tx
 
 
 def test_training_is_a_function_of_its_seed():

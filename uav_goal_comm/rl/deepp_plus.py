@@ -13,9 +13,13 @@ the reproduction):
   controller's unquantized command: only what the BS knows.
 * [deviation: reward] R_n = mean over the L sub-samples of V(d_{n,l}) - lambda x (repetitions
   sent in TTI n). The paper's R_n is V(d_n) at the TTI end with lambda = 0; the sub-sample
-  mean is what the success metric counts, lambda is the price of airtime.
+  mean is what the success metric counts, lambda is the price of airtime. Optionally
+  (``reward='success'``) the sub-sample indicator 1[d <= d_th] replaces V(d).
 * [deviation: horizon] gamma = 0.9 (paper 0.1): with V(d) flat far away, gamma = 0.1 gives
   almost no signal once the UAV is behind.
+* [deviation: constrained airtime, optional] with ``target_airtime`` > 0, lambda is a
+  Lagrange multiplier updated by dual ascent toward that many transmissions per TTI
+  (``DualPrice``); the replay prices every sampled transition with the current lambda.
 * [deviation: snapshot selection] greedy snapshots are scored on the validation seed
   (never the test seed); the best success within an optional airtime budget is returned.
 * Double DQN, Adam, Huber loss, target network (as the ``tuned`` preset).
@@ -43,6 +47,7 @@ from uav_goal_comm.core.policies import Action
 from uav_goal_comm.core.policies import Policy
 from uav_goal_comm.core.policies import PredictiveController
 from uav_goal_comm.core.reward import distance_value
+from uav_goal_comm.core.reward import tracking_success
 from uav_goal_comm.core.rng import stream
 
 from .checkpoint import save_checkpoint
@@ -50,11 +55,14 @@ from .features import feature_spec as history_feature_spec
 from .features import FeatureEncoder
 from .network import QNetwork
 from .replay import ReplayBuffer
+from .replay import ReplaySample
 from .trainer import dqn_update
 
 #: per-axis grid-step offsets of the residual action, (9, 2): index = (ox + 1) * 3 + (oy + 1)
 OFFSETS = np.array([(ox, oy) for ox in (-1, 0, 1) for oy in (-1, 0, 1)], dtype=np.int64)
 FEATURE_NAME = 'residual_history'
+#: what the reward averages over the sub-samples of a TTI (``DeepPPlusConfig.reward``)
+REWARDS = ('value', 'success')
 
 
 def _doc(text: str, default: Any) -> Any:
@@ -68,6 +76,9 @@ class DeepPPlusConfig:
     base_kp: float = _doc('gain of the predictive controller the residual starts from (the '
                           'validation-chosen gain of the best classical, 1.5)', 1.5)
     cost_per_transmission: float = _doc('lambda: reward price of one repetition', 0.0)
+    reward: str = _doc("what R_n averages over the L sub-samples: 'value' V(d) (Eq. 10) or "
+                       "'success' the indicator 1[d <= d_th] the success metric counts "
+                       '[deviation: goal-aligned reward]', 'value')
     gamma: float = _doc('discount factor [deviation: paper 0.1]', 0.9)
     hidden_sizes: tuple = _doc('widths of the ReLU hidden layers', (128, 128))
     learning_rate: float = _doc('Adam learning rate, decays linearly to 5%', 1e-3)
@@ -87,11 +98,25 @@ class DeepPPlusConfig:
     airtime_budget: float = _doc('snapshot selection keeps only snapshots with at most this '
                                  'many transmissions per TTI on the validation seed (0: no '
                                  'budget)', 0.0)
+    selection_airtime_slack: float = _doc('snapshot selection against the front scores a '
+                                          'snapshot as if it spent this many more '
+                                          'transmissions per TTI than measured on the '
+                                          'validation seed (a guard against landing just '
+                                          'above a front point on other episodes)', 0.0)
     max_grad_norm: float = _doc('gradient-norm clip', 10.0)
     residual_velocity: bool = _doc('learn the +-1 grid-step velocity offsets (9 per K_max); '
                                    'False keeps the predictive velocity and learns only K_max '
                                    '(the goal-oriented repetition choice)', True)
     updates_per_step: int = _doc('gradient updates per batch-env step (of B transitions)', 1)
+    target_airtime: float = _doc('constrained formulation [deviation]: the transmissions per '
+                                 'TTI the greedy policy should spend; lambda becomes a dual '
+                                 'variable that starts at cost_per_transmission and follows '
+                                 'lambda += dual_learning_rate x (greedy airtime - target) '
+                                 'after every batch-env step (0: lambda fixed)', 0.0)
+    dual_learning_rate: float = _doc('step of the dual (lambda) update per batch-env step and '
+                                     'per transmission/TTI of airtime error', 1e-3)
+    dual_smoothing: float = _doc('weight of the newest batch in the moving average of the '
+                                 'greedy airtime the dual update reads (0 < w <= 1)', 0.05)
 
     def __post_init__(self):
         object.__setattr__(self, 'hidden_sizes', tuple(int(h) for h in self.hidden_sizes))
@@ -100,8 +125,13 @@ class DeepPPlusConfig:
             errors.append(f'gamma={self.gamma!r} (0 <= gamma < 1)')
         if not (np.isfinite(self.base_kp) and self.base_kp > 0):
             errors.append(f'base_kp={self.base_kp!r} (> 0)')
-        for name in ('cost_per_transmission', 'airtime_budget', 'max_grad_norm'):
-            if not getattr(self, name) >= 0:
+        if self.reward not in REWARDS:
+            errors.append(f'reward={self.reward!r} (one of {", ".join(REWARDS)})')
+        if not 0.0 < self.dual_smoothing <= 1.0:
+            errors.append(f'dual_smoothing={self.dual_smoothing!r} (0 < w <= 1)')
+        for name in ('cost_per_transmission', 'airtime_budget', 'max_grad_norm',
+                     'target_airtime', 'dual_learning_rate', 'selection_airtime_slack'):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 errors.append(f'{name}={getattr(self, name)!r} (>= 0)')
         for name in ('batch_size', 'num_envs', 'total_updates', 'replay_capacity',
                      'target_update_interval', 'eval_episodes', 'eval_interval',
@@ -207,10 +237,66 @@ class DeepPPlusPolicy(Policy):
         return Action(*self.actions.velocities(base, index))
 
 
-def step_reward(step, d_th: float, cost: float) -> np.ndarray:
-    """Cost-aware R_n = mean_l V(d_{n,l}) - lambda * transmissions_n, (B,)."""
-    value = distance_value(step.info.distances_m, d_th).mean(axis=1)
+def step_reward(step, d_th: float, cost: float, reward: str = 'value') -> np.ndarray:
+    """Cost-aware R_n = mean_l V(d_{n,l}) - lambda * transmissions_n, (B,); with
+    ``reward='success'`` the indicator 1[d_{n,l} <= d_th] replaces V."""
+    if reward == 'success':
+        value = tracking_success(step.info.distances_m, d_th).mean(axis=1)
+    else:
+        value = distance_value(step.info.distances_m, d_th).mean(axis=1)
     return value - cost * step.info.channel.repetition.transmissions
+
+
+class PricedReplay(ReplayBuffer):
+    """Replay that keeps the two parts of R_n apart (mean_l V(d) and the transmissions) and
+    prices them when sampled: every sampled reward uses the current dual ``price`` lambda,
+    not the one of the TTI it was collected in."""
+
+    def __init__(self, capacity: int, feature_dim: int, price: float = 0.0):
+        super().__init__(capacity, feature_dim)
+        self.values = np.zeros(self.capacity, dtype=np.float64)
+        self.transmissions = np.zeros(self.capacity, dtype=np.float64)
+        self.price = float(price)
+
+    def add(self, features, actions, values, next_features, transmissions=None) -> None:
+        if transmissions is None:
+            raise ValueError('PricedReplay.add needs the transmissions of each transition')
+        index = (self._next + np.arange(len(actions))) % self.capacity
+        super().add(features, actions, values, next_features)
+        self.values[index] = values
+        self.transmissions[index] = transmissions
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> ReplaySample:
+        if self.size == 0:
+            raise ValueError('cannot sample from an empty replay buffer')
+        index = rng.integers(0, self.size, batch_size)
+        rewards = (self.values[index] - self.price * self.transmissions[index])
+        return ReplaySample(self.features[index], self.actions[index],
+                            rewards.astype(np.float32), self.next_features[index])
+
+
+class DualPrice:
+    """Lagrangian price of airtime: lambda >= 0 rises while the greedy policy spends more than
+    ``target`` transmissions per TTI and falls while it spends less (projected dual ascent on
+    max_pi min_lambda E[V] - lambda (airtime - target)). The airtime it reads is a moving
+    average over batch-env steps of the transmissions of the episodes that acted greedily."""
+
+    def __init__(self, target: float, learning_rate: float, smoothing: float, price: float):
+        self.target = float(target)
+        self.learning_rate = float(learning_rate)
+        self.smoothing = float(smoothing)
+        self.price = float(price)
+        self.airtime = None
+
+    def update(self, transmissions: np.ndarray, greedy: np.ndarray) -> float:
+        """One step from this TTI's (B,) transmissions and (B,) greedy mask; the new price."""
+        transmissions = np.asarray(transmissions, dtype=float)[np.asarray(greedy, dtype=bool)]
+        if transmissions.size:
+            now = float(transmissions.mean())
+            self.airtime = now if self.airtime is None else (
+                self.airtime + self.smoothing * (now - self.airtime))
+            self.price = max(0.0, self.price + self.learning_rate * (self.airtime - self.target))
+        return self.price
 
 
 @dataclass
@@ -241,15 +327,16 @@ class PlusResult:
                                self.config.to_dict(), training, kind='deepp_plus')
 
 
-def front_margin(success: float, tx_per_tti: float, front) -> float:
+def front_margin(success: float, tx_per_tti: float, front, slack: float = 0.0) -> float:
     """How far (success, airtime) beats the classical ``front`` [(tx, success), ...].
 
     A point beats a classical point c when its success is higher at no more airtime; the
     margin is ``success`` minus the success of the cheapest front point that spends at least
-    ``tx_per_tti`` (the front rises with airtime, so that is the weakest point it could
-    beat); -1 when the agent spends more than every front point.
+    ``tx_per_tti + slack`` (the front rises with airtime, so that is the weakest point it
+    could beat with ``slack`` transmissions per TTI to spare); -1 when it spends more than
+    every front point.
     """
-    above = [(t, s) for t, s in front if t >= tx_per_tti]
+    above = [(t, s) for t, s in front if t >= tx_per_tti + slack]
     return success - min(above)[1] if above else -1.0
 
 
@@ -290,7 +377,13 @@ def _train(scenario, config, seed, validation_seed, front):
     target.load_state_dict(online.state_dict())
     optimizer = torch.optim.Adam(online.parameters(), lr=config.learning_rate)
     loss_fn = nn.SmoothL1Loss()
-    replay = ReplayBuffer(config.replay_capacity, spec['dim'])
+    dual = None
+    if config.target_airtime:
+        dual = DualPrice(config.target_airtime, config.dual_learning_rate,
+                         config.dual_smoothing, config.cost_per_transmission)
+        replay = PricedReplay(config.replay_capacity, spec['dim'], dual.price)
+    else:
+        replay = ReplayBuffer(config.replay_capacity, spec['dim'])
     observation = env.reset()
     encoder.reset()
     features, base = encoder.encode(observation)
@@ -309,9 +402,15 @@ def _train(scenario, config, seed, validation_seed, front):
         chosen = np.where(explore, random_actions, greedy)
         velocity, k_max = actions.velocities(base, chosen)
         step = env.step(velocity, k_max)
-        reward = step_reward(step, d_th, config.cost_per_transmission)
         next_features, next_base = encoder.encode(step.observation)
-        replay.add(features, chosen, reward, next_features)
+        if dual is None:
+            reward = step_reward(step, d_th, config.cost_per_transmission, config.reward)
+            replay.add(features, chosen, reward, next_features)
+        else:
+            sent = step.info.channel.repetition.transmissions
+            value = step_reward(step, d_th, 0.0, config.reward)
+            replay.add(features, chosen, value, next_features, sent)
+            replay.price = dual.update(sent, ~explore)
         if step.done:
             encoder.reset()
             features, base = encoder.encode(env.reset())
@@ -338,10 +437,13 @@ def _train(scenario, config, seed, validation_seed, front):
                                      seed=validation_seed)
             online.train()
             success, tx = float(result.success_mean[0]), result.transmissions_per_tti
-            score = front_margin(success, tx, front) if front else success
+            score = (front_margin(success, tx, front, config.selection_airtime_slack)
+                     if front else success)
             history.append({'updates': updates, 'epsilon': round(epsilon, 4),
                             'validation_success': success, 'validation_tx_per_tti': tx,
                             'validation_score': score,
+                            'price': config.cost_per_transmission if dual is None
+                            else round(dual.price, 6),
                             'wall_s': round(time.perf_counter() - start, 2)})
             snapshot = (score, updates, {k: v.clone() for k, v in online.state_dict().items()})
             if fallback is None or score > fallback[0]:
