@@ -41,9 +41,13 @@ from uav_goal_comm.experiments.sweep import Task
 
 #: DeepP+ configuration of each variant (over ``DeepPPlusConfig`` defaults); see docs/deepp.md
 VARIANT_CONFIGS = {
-    # the goal-oriented repetition choice: predictive velocity, K_max learned at a price
+    # the goal-oriented repetition choice: predictive velocity, K_max learned at a price;
+    # 40 snapshots (10,000 updates, one every 250) scored on the validation seed against the
+    # classical front with 0.02 tx/TTI of airtime to spare (chosen on validation, 2026-12-14;
+    # docs/deepp.md "Tried in the third round")
     'learned': {'residual_velocity': False, 'cost_per_transmission': 0.05,
-                'total_updates': 3000},
+                'total_updates': 10000, 'eval_interval': 250,
+                'selection_airtime_slack': 0.02},
     # only the velocity can be learned: +-1 grid-step residual on the predictive command
     'kmax1': {'gamma': 0.5, 'epsilon_start': 0.3, 'learning_rate': 5e-4,
               'total_updates': 4000},
