@@ -187,3 +187,14 @@ def test_training_is_a_function_of_its_seed():
         assert torch.equal(v, b.network.state_dict()[k])
     with pytest.raises(ValueError, match='validation seed'):
         train_plus(scenario, config, seed=5, validation_seed=0)
+
+
+def test_the_new_options_come_through_the_study_cli_typed_and_checked():
+    from uav_goal_comm.experiments.plus_study import plus_overrides
+    assert plus_overrides(['reward=success', 'target_airtime=2', 'selection_airtime_slack=0']
+                          ) == {'reward': 'success', 'target_airtime': 2.0,
+                                'selection_airtime_slack': 0.0}
+    with pytest.raises(ValueError, match=r"reward='foo' \(one of value, success\)"):
+        plus_overrides(['reward=foo'])
+    with pytest.raises(ValueError, match='expected a float'):
+        plus_overrides(['target_airtime=high'])
