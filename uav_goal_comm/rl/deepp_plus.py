@@ -21,7 +21,9 @@ the reproduction):
   Lagrange multiplier updated by dual ascent toward that many transmissions per TTI
   (``DualPrice``); the replay prices every sampled transition with the current lambda.
 * [deviation: snapshot selection] greedy snapshots are scored on the validation seed
-  (never the test seed); the best success within an optional airtime budget is returned.
+  (never the test seed): by their margin over the classical front given to ``train_plus``
+  (counting their airtime ``selection_airtime_slack`` higher), or without a front by their
+  success; the best score within an optional airtime budget is returned.
 * Double DQN, Adam, Huber loss, target network (as the ``tuned`` preset).
 
 The trainer is a function of (scenario, config, seed): two runs give identical weights.
