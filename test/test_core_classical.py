@@ -77,3 +77,39 @@ def test_best_classical_is_chosen_on_the_validation_seed():
         same_k = [c for c in table['candidates'] if c['spec']['k_max'] == k]
         assert row['validation']['success'] == max(c['success'] for c in same_k)
     assert table['overall']['spec']['k_max'] == 3
+
+
+def test_speed_tiered_k_max_by_hand():
+    from uav_goal_comm.core.policies import speed_levels_mps
+    from uav_goal_comm.core.policies import SpeedTieredController
+    scenario = load_scenario()
+    assert speed_levels_mps(scenario).tolist() == [0.0, 500.0, 1000.0, 1500.0, 2000.0]
+    policy = SpeedTieredController(scenario, [1, 1, 2, 3, 4], kp=1.0)
+    # the predictive command of test_predictive_command_by_hand: (500, 0) m/s -> level 1, then
+    # (1000, -500) m/s -> level 2: K_max 1, then 2; the velocity is the predictive one
+    a0 = policy.act(_observation(0, (69.7, 70.2, 50.0), (70.0, 70.0, 50.0)))
+    assert a0.velocity_mps.tolist() == [[500.0, 0.0, 0.0]] and a0.k_max.tolist() == [1]
+    a1 = policy.act(_observation(1, (70.5, 69.4, 50.0), (70.9, 69.5, 50.0)))
+    assert a1.velocity_mps.tolist() == [[1000.0, -500.0, 0.0]] and a1.k_max.tolist() == [2]
+    # a 2 m gap: 2000 m/s, the top level
+    a2 = policy.act(_observation(0, (68.0, 70.0, 50.0), (70.0, 70.0, 50.0)))
+    assert a2.k_max.tolist() == [4] and policy.name == 'speed_tiered_kp1_k1-1-2-3-4'
+    with pytest.raises(ValueError, match='one K_max per speed level'):
+        SpeedTieredController(scenario, [1, 2, 3])
+    with pytest.raises(ValueError, match=r'\[11\] not in the action set'):
+        SpeedTieredController(scenario, [1, 1, 2, 3, 11])
+
+
+def test_speed_tiered_validation_front_is_monotone():
+    from uav_goal_comm.experiments.adaptive_k import rule_grid
+    from uav_goal_comm.experiments.adaptive_k import validation_front
+    assert rule_grid(3, [2, 1]) == [(1, 1, 1), (1, 1, 2), (1, 2, 2), (2, 2, 2)]
+    scenario = load_scenario()
+    rows, front = validation_front(scenario, [1, 2], episodes=60)
+    assert len(rows) == 6 and front[0]['k_by_speed'] == [1, 1, 1, 1, 1]
+    tx = [r['transmissions_per_tti'] for r in front]
+    success = [r['success'] for r in front]
+    assert tx == sorted(tx) and all(b > a for a, b in zip(success, success[1:]))
+    # never chosen on the test seed
+    with pytest.raises(ValueError, match='validation seed'):
+        validation_front(scenario, [1, 2], episodes=60, validation_seed=scenario.seed)

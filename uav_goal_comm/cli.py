@@ -27,6 +27,8 @@ SUBCOMMANDS = {
                    'DeepP+ vs the best classical controller: paired differences across seeds'),
     'pareto': ('uav_goal_comm.experiments.pareto',
                'success at d_th against transmissions per TTI: classical vs learned fronts'),
+    'adaptive-k': ('uav_goal_comm.experiments.adaptive_k',
+                   'DeepP+ vs a classical rule that picks K_max by the commanded speed'),
     'bench-study': ('uav_goal_comm.experiments.bench_study',
                     'wall times of the DeepP+ study and pareto (per agent, whole runs)'),
     'train': ('uav_goal_comm.experiments.train_cli',

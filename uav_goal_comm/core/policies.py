@@ -136,6 +136,53 @@ class PredictiveController(Policy):
         return Action(velocity, np.full(velocity.shape[0], self.k_max, dtype=np.int64))
 
 
+def speed_levels_mps(scenario: Scenario) -> np.ndarray:
+    """The distinct per-axis speeds |v| of the horizontal velocity grid, ascending (m/s)."""
+    space = ActionSpace(scenario.actions)
+    return np.unique(np.abs(np.concatenate([space.vx_mps, space.vy_mps])))
+
+
+class SpeedTieredController(Policy):
+    """The predictive controller's velocity with a K^max chosen by the commanded speed.
+
+    ``k_by_speed[i]`` is the K^max sent when the quantized command's largest per-axis speed
+    max(|vx|, |vy|) is the i-th smallest speed level of the action grid (0, 500, ..., 2000 m/s
+    by default: five entries). The reasoning it encodes: the UAV hovers when a command is
+    lost, which costs little when the command is slow and much when it is fast. A classical
+    state-dependent repetition rule, no learning, no privileged input.
+    """
+
+    name = 'speed_tiered'
+
+    def __init__(self, scenario: Scenario, k_by_speed, kp: float = 1.5,
+                 persistence: float | None = None):
+        space = ActionSpace(scenario.actions)
+        self.speed_levels_mps = speed_levels_mps(scenario)
+        ks = [int(k) for k in k_by_speed]
+        if len(ks) != len(self.speed_levels_mps):
+            raise ValueError(f'speed-tiered k_by_speed={list(k_by_speed)!r}: needs one K_max '
+                             f'per speed level {self.speed_levels_mps.tolist()} m/s '
+                             f'({len(self.speed_levels_mps)} values)')
+        bad = [k for k in ks if k not in space.k_max_values]
+        if bad:
+            raise ValueError(f'speed-tiered k_by_speed={ks}: {bad} not in the action set '
+                             f'{space.k_max_values.tolist()}')
+        self.k_by_speed = np.asarray(ks, dtype=np.int64)
+        self.base = PredictiveController(scenario, kp=kp, k_max=max(ks),
+                                         persistence=persistence)
+        self.kp = self.base.kp
+        self.name = f'speed_tiered_kp{self.kp:g}_k{"-".join(map(str, ks))}'
+
+    def reset(self, batch_size: int | None = None) -> None:
+        self.base.reset()
+
+    def act(self, observation: Observation) -> Action:
+        velocity = self.base.act(observation).velocity_mps
+        speed = np.abs(velocity[:, :2]).max(axis=1)
+        level = np.searchsorted(self.speed_levels_mps, speed)  # the grid holds every speed
+        return Action(velocity, self.k_by_speed[level])
+
+
 class VelocityOracle(Policy):
     """Upper reference, not a realizable policy: knows the target's true velocity.
 
