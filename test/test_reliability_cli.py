@@ -178,7 +178,10 @@ def test_a_forged_finished_and_a_forged_aborted_are_refused(tmp_path, ros_domain
 
 def test_a_once_publisher_during_the_run_is_named_or_changes_nothing(tmp_path, ros_domain_id):
     env = _env(ros_domain_id)
-    run = _run_all(env, tmp_path, LONG_EPISODES)
+    # 3 x LONG_EPISODES (36,000 TTIs): the CLI's start and discovery must fall inside the
+    # run, and a 12,000-TTI run on a loaded machine once did not hold them
+    episodes = 3 * LONG_EPISODES
+    run = _run_all(env, tmp_path, episodes)
     pub = None
     try:
         _wait_for_ttis(tmp_path, run, 20)
@@ -186,6 +189,7 @@ def test_a_once_publisher_during_the_run_is_named_or_changes_nothing(tmp_path, r
                         f'{{header: {{stamp: {{sec: {protocol.RUN_EPOCH_NS // protocol.NS_PER_S}'
                         '}}, pose: {position: {x: 5.0}}}', 1)
         pub_code, pub_text = _finish(pub, 180)
+        published_during_the_run = run.poll() is None
         code, text = _finish(run)
     finally:
         for proc in (pub, run):
@@ -197,7 +201,8 @@ def test_a_once_publisher_during_the_run_is_named_or_changes_nothing(tmp_path, r
             _logs(tmp_path)['sim_clock'], text
         print('the --once publisher was named by the graph check')
         return
-    assert _unchanged(tmp_path, LONG_EPISODES) is None
+    assert published_during_the_run, 'the run was over before the --once message was sent'
+    assert _unchanged(tmp_path, episodes) is None
     accounting = json.loads((tmp_path / 'summary.json').read_text())['accounting']
     rejected = sum(accounting[r]['received']['uav_pose']['rejected']
                    for r in ('bs_agent', 'channel'))
