@@ -136,19 +136,22 @@ def test_a_pose_published_before_the_start_changes_nothing(tmp_path, ros_domain_
 
 def test_a_forged_finished_and_a_forged_aborted_are_refused(tmp_path, ros_domain_id):
     env = _env(ros_domain_id)
+    # 36,000 TTIs: the two CLI processes must start and match inside the run on a loaded
+    # machine too
+    episodes = 3 * LONG_EPISODES
     scenario = load_scenario(None, OVERRIDES)
     tti_ns = round(scenario.timing.tti_s * protocol.NS_PER_S)
-    last = protocol.RUN_EPOCH_NS + (LONG_EPISODES * 20 - 1) * tti_ns
+    last = protocol.RUN_EPOCH_NS + (episodes * 20 - 1) * tti_ns
     sec, nanosec = protocol.ns_to_stamp(last)
     forged = {
         'forger_aborted': "{status: [{name: sim_clock, message: 'aborted: forged'}]}",
         'forger_finished': f'{{header: {{stamp: {{sec: {sec}, nanosec: {nanosec}}}}}, '
                            f"status: [{{name: sim_clock, message: finished, values: "
-                           f"[{{key: ttis, value: '{LONG_EPISODES * 20}'}}]}}]}}",
+                           f"[{{key: ttis, value: '{episodes * 20}'}}]}}]}}",
     }
     # tolerated by the clock's graph check, which would abort the run naming them if it saw
     # them: here the per-message check alone stands between them and the participants
-    run = _run_all(env, tmp_path, LONG_EPISODES, *[a for n in forged for a in ('--tolerate', n)])
+    run = _run_all(env, tmp_path, episodes, *[a for n in forged for a in ('--tolerate', n)])
     pubs = []
     try:
         _wait_for_ttis(tmp_path, run, 20)
@@ -157,13 +160,15 @@ def test_a_forged_finished_and_a_forged_aborted_are_refused(tmp_path, ros_domain
                           values, len(protocol.PARTICIPANTS) + 1)
                 for name, values in forged.items()]
         results = [_finish(p, 180) for p in pubs]
+        published_during_the_run = run.poll() is None
         code, text = _finish(run)
     finally:
         for proc in pubs + [run]:
             _stop(proc)
+    assert published_during_the_run, ('the run was over before both were sent', results)
     assert all(c == 0 for c, _ in results), results
     assert code == 0, text
-    assert _unchanged(tmp_path, LONG_EPISODES) is None
+    assert _unchanged(tmp_path, episodes) is None
     accounting = json.loads((tmp_path / 'summary.json').read_text())['accounting']
     for role in protocol.PARTICIPANTS:
         status = accounting[role]['received']['status']
@@ -188,20 +193,27 @@ def test_a_once_publisher_during_the_run_is_named_or_changes_nothing(tmp_path, r
         pub = _pub_once(env, 'oneshot', '/uav/pose', 'geometry_msgs/msg/PoseStamped',
                         f'{{header: {{stamp: {{sec: {protocol.RUN_EPOCH_NS // protocol.NS_PER_S}'
                         '}}, pose: {position: {x: 5.0}}}', 1)
-        pub_code, pub_text = _finish(pub, 180)
-        published_during_the_run = run.poll() is None
+        # until the CLI has published and exited, or the run ended (the clock may see the
+        # CLI's publisher and abort before it matched anyone: then it waits in vain)
+        deadline = time.monotonic() + 180
+        while pub.poll() is None and run.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        published_during_the_run = pub.poll() is not None and run.poll() is None
         code, text = _finish(run)
+        if code == 0:
+            pub_code, pub_text = _finish(pub, 180)
     finally:
         for proc in (pub, run):
             if proc is not None:
                 _stop(proc)
-    assert pub_code == 0, pub_text
     if code != 0:  # the clock's graph check saw it: the run stops, naming it
         assert "node 'oneshot' (namespace '/') publishes on /uav/pose" in \
             _logs(tmp_path)['sim_clock'], text
         print('the --once publisher was named by the graph check')
         return
-    assert published_during_the_run, 'the run was over before the --once message was sent'
+    assert published_during_the_run, ('the run was over before the --once message was sent',
+                                      pub_text)
+    assert pub_code == 0, pub_text
     assert _unchanged(tmp_path, episodes) is None
     accounting = json.loads((tmp_path / 'summary.json').read_text())['accounting']
     rejected = sum(accounting[r]['received']['uav_pose']['rejected']
