@@ -9,7 +9,11 @@ from uav_goal_comm.core.evaluation import evaluate_policy
 from uav_goal_comm.core.evaluation import paired_difference
 from uav_goal_comm.core.policies import PController
 from uav_goal_comm.core.policies import PredictiveController
+from uav_goal_comm.core.policies import speed_levels_mps
+from uav_goal_comm.core.policies import SpeedTieredController
 from uav_goal_comm.core.policies import target_persistence
+from uav_goal_comm.experiments.adaptive_k import rule_grid
+from uav_goal_comm.experiments.adaptive_k import validation_front
 from uav_goal_comm.experiments.classical import select_best_classical
 
 
@@ -80,8 +84,6 @@ def test_best_classical_is_chosen_on_the_validation_seed():
 
 
 def test_speed_tiered_k_max_by_hand():
-    from uav_goal_comm.core.policies import speed_levels_mps
-    from uav_goal_comm.core.policies import SpeedTieredController
     scenario = load_scenario()
     assert speed_levels_mps(scenario).tolist() == [0.0, 500.0, 1000.0, 1500.0, 2000.0]
     policy = SpeedTieredController(scenario, [1, 1, 2, 3, 4], kp=1.0)
@@ -101,8 +103,6 @@ def test_speed_tiered_k_max_by_hand():
 
 
 def test_speed_tiered_validation_front_is_monotone():
-    from uav_goal_comm.experiments.adaptive_k import rule_grid
-    from uav_goal_comm.experiments.adaptive_k import validation_front
     assert rule_grid(3, [2, 1]) == [(1, 1, 1), (1, 1, 2), (1, 2, 2), (2, 2, 2)]
     scenario = load_scenario()
     rows, front = validation_front(scenario, [1, 2], episodes=60)
