@@ -57,6 +57,12 @@ def _assert_completed_unchanged(run):
         scenario, PController(scenario), EPISODES)) is None
 
 
+def _uav_pose_counts(run) -> dict:
+    """role -> its uav/pose counts, for each reader of the topic (bs_agent, channel)."""
+    return {role: run.nodes[role].accounting['uav_pose']
+            for role in protocol.TOPICS['uav_pose'].subscribers}
+
+
 def test_an_extra_publisher_before_the_start_refuses_the_run(ros_domain_id):
     run = _run(ros_domain_id, before_spin=lambda nodes, context: [
         _pose_publisher(context, 'intruder')])
@@ -188,8 +194,7 @@ def test_inputs_before_the_start_are_ignored_and_counted(ros_domain_id):
                before_spin=before_spin)
     assert shots[0].sent == 1
     _assert_completed_unchanged(run)
-    for role in ('bs_agent', 'channel'):
-        counts = run.nodes[role].accounting['uav_pose']
+    for role, counts in _uav_pose_counts(run).items():
         assert counts == {'accepted': EPISODES * 20, 'rejected': 1, 'early': 1}, (role, counts)
     assert run.nodes['sim_clock'].tti_clock.stamp_ns(0) == protocol.RUN_EPOCH_NS != 0
 
@@ -228,8 +233,7 @@ def test_a_well_stamped_message_from_an_unannounced_writer_is_rejected(ros_domai
                before_spin=before_spin)
     assert echoes[0].sent == 50
     _assert_completed_unchanged(run)
-    for role in ('bs_agent', 'channel'):
-        counts = run.nodes[role].accounting['uav_pose']
+    for role, counts in _uav_pose_counts(run).items():
         assert counts['accepted'] == EPISODES * 20, (role, counts)
         # every echo that reached it is refused by its writer, whatever its timing
         assert counts['foreign'] == counts['rejected'] >= 1, (role, counts)
