@@ -4,6 +4,9 @@ import json
 import os
 from pathlib import Path
 
+from procs import cleanup
+from procs import finish
+
 
 def alive(pid: int) -> bool:
     """Whether a process with this pid exists (a zombie counts)."""
@@ -36,16 +39,13 @@ def short_run_params(out: Path) -> Path:
 
 def finish_short_run(procs: dict, out: Path) -> None:
     """Wait for the nodes of a short_run_params graph (``procs``: node -> Popen, stdout
-    piped); each must exit 0 and the summary hold all 10 TTIs, nothing rejected. Kills what
-    is left either way."""
+    piped, started with procs.start); each must exit 0 and the summary hold all 10 TTIs,
+    nothing rejected. Kills what is left either way (their process groups)."""
     try:
         for node, proc in procs.items():
-            text, _ = proc.communicate(timeout=240)
+            text, _ = finish(proc, 240, node)
             assert proc.returncode == 0, f'{node}: {text}'
     finally:
-        for proc in procs.values():
-            if proc.poll() is None:
-                proc.kill()
-                proc.communicate()
+        cleanup(*procs.values())
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['ttis'] == 10 and summary['rejected_messages'] == 0

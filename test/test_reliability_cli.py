@@ -6,11 +6,11 @@ in records equal to a clean run's (the core env's, which a clean run equals bit 
 import json
 import os
 from pathlib import Path
-import signal
 import subprocess
 import sys
 import time
 
+import procs
 import pytest
 
 from uav_goal_comm.core.config import load_scenario
@@ -42,7 +42,7 @@ def _env(domain_id):
 
 
 def _run_all(env, out, episodes, *extra):
-    return subprocess.Popen(
+    return procs.start(
         ['bash', str(RUN_ALL), '--output-dir', str(out), '--episodes', str(episodes),
          '--set', OVERRIDES[0], '--seed', '3', '--no-record', '--no-plot', '--timeout', '600',
          *extra], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -50,8 +50,8 @@ def _run_all(env, out, episodes, *extra):
 
 
 def _ros2(env, *args):
-    return subprocess.Popen([str(ROS2), *args], cwd=ROOT, env=dict(env, PYTHONUNBUFFERED='1'),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return procs.start([str(ROS2), *args], cwd=ROOT, env=dict(env, PYTHONUNBUFFERED='1'),
+                       stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
 def _pub_once(env, node_name, topic, type_name, values, subscribers):
@@ -62,23 +62,12 @@ def _pub_once(env, node_name, topic, type_name, values, subscribers):
 
 
 def _finish(proc, timeout=600):
-    try:
-        out, _ = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, _ = proc.communicate()
-        raise
+    out, _ = procs.finish(proc, timeout)
     return proc.returncode, out
 
 
 def _stop(proc):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.communicate()
+    procs.stop(proc, 30)
 
 
 def _wait_for_ttis(out, proc, count, timeout_s=300):

@@ -10,6 +10,7 @@ import signal
 import subprocess
 import time
 
+import procs
 import pytest
 from run_files import alive
 from run_files import pids
@@ -88,12 +89,12 @@ def test_sigkill_of_any_node_mid_run(tmp_path, ros_domain_id, role):
     cmd = ['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'), '--domain-id',
            str(ros_domain_id), '--output-dir', str(out), '--episodes', str(10 ** 6),
            '--timeout', '200', '--no-respawn'] + [a for o in OVERRIDES for a in ('--set', o)]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    proc = procs.start(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                       text=True)
     try:
         deadline = time.monotonic() + 120
         while not ((out / 'ttis.jsonl').exists() and len(_records(out)) >= 30):
-            assert proc.poll() is None, proc.communicate()
+            assert proc.poll() is None, procs.finish(proc, 60)
             assert time.monotonic() < deadline, 'the run did not get going'
             time.sleep(0.05)
         started = pids(out)
@@ -101,8 +102,7 @@ def test_sigkill_of_any_node_mid_run(tmp_path, ros_domain_id, role):
         killed_at = time.time()
         stdout, stderr = proc.communicate(timeout=120)
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        procs.cleanup(proc)
     assert proc.returncode == 1, stdout + stderr
     assert f'{role} exited with code 137' in stderr
     assert [r for r, pid in started.items() if alive(pid)] == []  # run_all stopped the rest

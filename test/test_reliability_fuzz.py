@@ -8,6 +8,7 @@ from pathlib import Path
 import subprocess
 import sys
 
+import procs
 from rclpy.parameter import Parameter
 
 from uav_goal_comm.core.config import load_scenario
@@ -116,14 +117,14 @@ def test_fuzzer_process_against_run_all(tmp_path, ros_domain_id):
     episodes = 100
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id))
     out = tmp_path / 'run'
-    run = subprocess.Popen(
+    run = procs.start(
         ['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'), '--domain-id',
          str(ros_domain_id), '--output-dir', str(out), '--episodes', str(episodes),
          '--timeout', '200', '--tolerate', 'fuzzer', '--tolerate', 'fuzzer_types'] +
         [a for o in OVERRIDES for a in ('--set', o)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     counts_file = tmp_path / 'fuzz.json'
-    fuzzer = subprocess.Popen(
+    fuzzer = procs.start(
         [sys.executable, '-m', 'uav_goal_comm.nodes.fuzzer', '--ros-args',
          '-p', f'scenario_overrides:={OVERRIDES}', '-p', 'seed:=11',
          '-p', 'messages_per_tti:=6', '-p', f'episodes:={episodes}', '-p', 'margin_ttis:=20',
@@ -133,9 +134,7 @@ def test_fuzzer_process_against_run_all(tmp_path, ros_domain_id):
         stdout, stderr = run.communicate(timeout=240)
         fuzz_out = fuzzer.communicate(timeout=60)
     finally:
-        for p in (run, fuzzer):
-            if p.poll() is None:
-                p.kill()
+        procs.cleanup(run, fuzzer)
     assert run.returncode == 0, stdout + stderr
     assert fuzzer.returncode == 0, fuzz_out
     scenario = load_scenario(None, OVERRIDES)

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import time
 
+import procs
 import pytest
 
 from uav_goal_comm.core.config import load_scenario
@@ -28,8 +29,8 @@ def _start(out, domain_id, seed, namespace, episodes):
         cmd += ['--set', o]
     if namespace:
         cmd += ['--namespace', namespace]
-    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    return procs.start(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                       text=True)
 
 
 def _records(out):
@@ -62,7 +63,7 @@ def test_two_simultaneous_runs_do_not_see_each_other(tmp_path, ros_domain_id, se
         log = tmp_path / 'a' / 'sim_clock.log'
         deadline = time.monotonic() + 120
         while not (log.exists() and 'all participants matched' in log.read_text()):
-            assert a.poll() is None, a.communicate()
+            assert a.poll() is None, procs.finish(a, 60)
             assert time.monotonic() < deadline, 'run a did not start'
             time.sleep(0.1)
         b = _start(tmp_path / 'b', where['b'][0], 2, where['b'][1], EPISODES)
@@ -71,9 +72,7 @@ def test_two_simultaneous_runs_do_not_see_each_other(tmp_path, ros_domain_id, se
         a.send_signal(signal.SIGINT)
         a.communicate(timeout=60)
     finally:
-        for proc in (a, b):
-            if proc is not None and proc.poll() is None:
-                proc.kill()
+        procs.cleanup(a, b)
     assert b.returncode == 0, b_out
     b_records = _records(tmp_path / 'b')
     assert len(b_records) == EPISODES * 20

@@ -13,6 +13,7 @@ import signal
 import subprocess
 import time
 
+import procs
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -103,12 +104,12 @@ def test_a_signal_mid_run_leaves_a_summary_marked_incomplete(tmp_path, ros_domai
     cmd = ['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'), '--domain-id',
            str(ros_domain_id), '--output-dir', str(out), '--episodes', str(10 ** 6),
            '--timeout', '200'] + [a for o in OVERRIDES for a in ('--set', o)]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    proc = procs.start(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                       text=True)
     try:
         deadline = time.monotonic() + 120
         while _records(out) < 30:
-            assert proc.poll() is None, proc.communicate()
+            assert proc.poll() is None, procs.finish(proc, 60)
             assert time.monotonic() < deadline, 'the run did not get going'
             time.sleep(0.05)
         pids = {line.split()[0]: int(line.split()[1])
@@ -116,8 +117,7 @@ def test_a_signal_mid_run_leaves_a_summary_marked_incomplete(tmp_path, ros_domai
         os.kill(proc.pid if target == 'run_all' else pids[target], signum)
         stdout, stderr = proc.communicate(timeout=120)
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        procs.cleanup(proc)
     assert proc.returncode != 0, stdout + stderr
     assert [r for r, pid in pids.items() if alive(pid)] == []
     summary = json.loads((out / 'summary.json').read_text())

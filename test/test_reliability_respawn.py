@@ -14,6 +14,7 @@ import sys
 import time
 
 import numpy as np
+import procs
 import pytest
 from run_files import alive
 from run_files import pids
@@ -40,8 +41,8 @@ def _start(out, domain_id, *extra):
     cmd = ['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'), '--domain-id', str(domain_id),
            '--output-dir', str(out), '--episodes', str(EPISODES), '--timeout', '240',
            '--no-plot'] + [a for o in OVERRIDES for a in ('--set', o)] + list(extra)
-    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    return procs.start(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                       text=True)
 
 
 def _records_count(out):
@@ -55,7 +56,7 @@ def _records_count(out):
 def _wait_for(out, proc, ttis, deadline_s=120.0):
     deadline = time.monotonic() + deadline_s
     while _records_count(out) < ttis:
-        assert proc.poll() is None, proc.communicate()
+        assert proc.poll() is None, procs.finish(proc, 60)
         assert time.monotonic() < deadline, f'the run did not reach TTI {ttis}'
         time.sleep(0.02)
 
@@ -64,8 +65,7 @@ def _finish(proc, timeout_s=240):
     try:
         stdout, stderr = proc.communicate(timeout=timeout_s)
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        procs.cleanup(proc)
     return stdout, stderr
 
 
@@ -77,7 +77,7 @@ def _kill_at(out, proc, kills, sig=signal.SIGKILL):
         _wait_for(out, proc, tti)
         pid = pids(out)[role]
         while any(pid == p for _, p, _ in sent):  # the graph is still being restarted
-            assert proc.poll() is None, proc.communicate()
+            assert proc.poll() is None, procs.finish(proc, 60)
             time.sleep(0.05)
             pid = pids(out)[role]
         _wait_for(out, proc, tti)

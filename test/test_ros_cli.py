@@ -16,6 +16,7 @@ import sys
 import time
 import warnings
 
+import procs
 import pytest
 from run_files import finish_short_run
 from run_files import short_run_params
@@ -90,14 +91,23 @@ def wait_for_subscribers(domain_id, topics, timeout_s):
         rclpy.shutdown(context=context)
 
 
-def stop(proc, timeout=60):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    try:
-        return proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        return proc.communicate()
+def test_ros2_run_starts_every_node(tmp_path, ros_domain_id):
+    """A whole graph from `ros2 run uav_goal_comm <node>` alone (no run_all.sh). First in
+    the module: the long graph of the live checks is not running yet."""
+    env = cli_env(ros_domain_id)
+    prefix = ros2(env, 'pkg', 'prefix', 'uav_goal_comm')
+    assert prefix.stdout.strip() == str(VENV), prefix.stdout + prefix.stderr
+    executables = ros2(env, 'pkg', 'executables', 'uav_goal_comm').stdout.split()
+    assert set(NODES) <= set(executables[1::2]), executables
+    run_params = short_run_params(tmp_path)
+    params = ['--ros-args', '--params-file', str(ROOT / 'config' / 'ros_params.yaml'),
+              '--params-file', str(run_params)]
+    nodes = {}
+    for node in NODES:
+        nodes[node] = procs.start([str(ROS2), 'run', 'uav_goal_comm', node, *params],
+                                  env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  text=True, cwd=tmp_path)
+    finish_short_run(nodes, tmp_path)
 
 
 @pytest.fixture(scope='module')
@@ -113,7 +123,7 @@ def echoed_run(tmp_path_factory, lease_domain):
     try:
         for topic in protocol.TOPICS.values():
             name = absolute(topic.name)
-            echoes[name] = subprocess.Popen(
+            echoes[name] = procs.start(
                 [str(ROS2), 'topic', 'echo', '--once', '--no-daemon', '--timeout', '600',
                  name, topic.type_name], env=echo_env, stdout=subprocess.PIPE,
                 stderr=subprocess.PIPE, text=True, cwd=ROOT)
@@ -131,15 +141,12 @@ def echoed_run(tmp_path_factory, lease_domain):
                 stdout, stderr = proc.communicate(timeout=max(1.0, deadline - time.monotonic()))
                 results[name] = (proc.returncode, stdout, stderr)
             except subprocess.TimeoutExpired:
-                proc.send_signal(signal.SIGABRT)  # the faulthandler traceback goes to stderr
-                stdout, stderr = proc.communicate(timeout=30)
+                # the faulthandler traceback goes to stderr
+                stdout, stderr = procs.stop(proc, 30, signal.SIGABRT)
                 results[name] = ('hung at exit', stdout, stderr)
         yield {'out': out, 'echo': results, 'stdout': run.stdout}
     finally:
-        for proc in echoes.values():
-            if proc.poll() is None:
-                proc.kill()
-                proc.communicate()
+        procs.cleanup(*echoes.values())
 
 
 @pytest.fixture(scope='module')
@@ -148,7 +155,7 @@ def graph(tmp_path_factory, lease_domain):
     domain_id = lease_domain()
     env = cli_env(domain_id)
     out = tmp_path_factory.mktemp('cli_graph')
-    run = subprocess.Popen(
+    run = procs.start(
         ['bash', str(RUN_ALL), '--domain-id', str(domain_id), '--output-dir', str(out),
          '--episodes', '100000', '--set', 'timing.episode_ttis=20', '--no-record',
          '--no-plot', '--timeout', '900'], cwd=ROOT, env=env, stdout=subprocess.PIPE,
@@ -160,7 +167,7 @@ def graph(tmp_path_factory, lease_domain):
         assert run.poll() is None, run.communicate()
         yield {'env': env, 'out': out, 'run': run}
     finally:
-        stop(run)
+        procs.stop(run)
 
 
 def test_ros2_node_list_sees_every_node(graph):
@@ -189,16 +196,19 @@ def test_ros2_param_get(graph):
 def test_ros2_topic_info_qos_as_documented(graph):
     documented = documented_qos()
     want = {'lock-step': ('RELIABLE', 'VOLATILE'), 'observer': ('RELIABLE', 'VOLATILE')}
-    procs = {}
+    infos = {}
     for topic in protocol.TOPICS.values():
         name = absolute(topic.name)
         assert name in documented, f'{name} is not in the topic table of docs/ros_graph.md'
-        procs[name] = subprocess.Popen(
+        infos[name] = procs.start(
             [str(ROS2), 'topic', 'info', '-v', '--no-daemon', '--spin-time', SPIN_S, name],
             env=graph['env'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    for name, proc in procs.items():
-        stdout, stderr = proc.communicate(timeout=180)
-        assert proc.returncode == 0, stderr
+    try:
+        outputs = {name: procs.finish(proc, 180) for name, proc in infos.items()}
+    finally:
+        procs.cleanup(*infos.values())
+    for name, (stdout, stderr) in outputs.items():
+        assert infos[name].returncode == 0, stderr
         qos = documented[name]
         publishers = stdout.split('Subscription count:')[0]
         reliability = re.findall(r'Reliability: (\w+)', publishers)
@@ -237,21 +247,3 @@ def test_ros2_topic_hz_channel_ack(graph):
             break
     assert graph['run'].poll() is None, 'the graph stopped'
     assert rates and all(r > 0 for r in rates), proc.stdout + proc.stderr
-
-
-def test_ros2_run_starts_every_node(tmp_path, ros_domain_id):
-    """A whole graph from `ros2 run uav_goal_comm <node>` alone (no run_all.sh)."""
-    env = cli_env(ros_domain_id)
-    prefix = ros2(env, 'pkg', 'prefix', 'uav_goal_comm')
-    assert prefix.stdout.strip() == str(VENV), prefix.stdout + prefix.stderr
-    executables = ros2(env, 'pkg', 'executables', 'uav_goal_comm').stdout.split()
-    assert set(NODES) <= set(executables[1::2]), executables
-    run_params = short_run_params(tmp_path)
-    params = ['--ros-args', '--params-file', str(ROOT / 'config' / 'ros_params.yaml'),
-              '--params-file', str(run_params)]
-    procs = {}
-    for node in NODES:
-        procs[node] = subprocess.Popen([str(ROS2), 'run', 'uav_goal_comm', node, *params],
-                                       env=env, stdout=subprocess.PIPE,
-                                       stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
-    finish_short_run(procs, tmp_path)

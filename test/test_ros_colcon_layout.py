@@ -10,8 +10,10 @@ import subprocess
 import sys
 
 from ament_index_python.packages import get_package_prefix
+import procs
 import pytest
 from run_files import finish_short_run
+from run_files import short_run_params
 
 ROOT = Path(__file__).resolve().parents[1]
 COLCON = Path(sys.executable).parent / 'colcon'
@@ -115,14 +117,9 @@ def test_real_ros2_cli_on_the_colcon_install(colcon_prefix, tmp_path, ros_domain
     assert probe.stdout.strip() == str(prefix / 'share' / 'uav_goal_comm' / 'config' /
                                        'scenario.yaml'), probe.stdout + probe.stderr
     share = prefix / 'share' / 'uav_goal_comm'
-    run_params = tmp_path / 'run_params.yaml'
-    run_params.write_text("/**:\n  ros__parameters:\n    scenario_overrides: "
-                          "['timing.episode_ttis=10']\n/**/sim_clock:\n  ros__parameters:\n"
-                          f"    episodes: 1\n/**/metrics:\n  ros__parameters:\n"
-                          f"    output_dir: '{tmp_path}'\n")
     params = ['--ros-args', '--params-file', str(share / 'config' / 'ros_params.yaml'),
-              '--params-file', str(run_params)]
-    procs = {}
+              '--params-file', str(short_run_params(tmp_path))]
+    nodes = {}
     try:
         for node in NODES:  # the clock last: the others wait for it, seen by node list
             if node == 'sim_clock':
@@ -132,12 +129,10 @@ def test_real_ros2_cli_on_the_colcon_install(colcon_prefix, tmp_path, ros_domain
                     if sorted(listed.stdout.split()) == want:
                         break
                 assert sorted(listed.stdout.split()) == want, listed.stdout + listed.stderr
-            procs[node] = subprocess.Popen([str(ROS2), 'run', 'uav_goal_comm', node, *params],
-                                           env=env, stdout=subprocess.PIPE,
-                                           stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+            nodes[node] = procs.start([str(ROS2), 'run', 'uav_goal_comm', node, *params],
+                                      env=env, stdout=subprocess.PIPE,
+                                      stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
     except BaseException:
-        for proc in procs.values():
-            proc.kill()
-            proc.communicate()
+        procs.cleanup(*nodes.values())
         raise
-    finish_short_run(procs, tmp_path)
+    finish_short_run(nodes, tmp_path)

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 
+import procs
 import pytest
 from run_files import alive
 
@@ -78,13 +79,13 @@ def test_run_all_dqn_under_a_namespace_equals_core_env(tmp_path, ros_domain_id):
 def test_ctrl_c_stops_every_node(tmp_path, ros_domain_id):
     cmd = ['bash', str(RUN_ALL), '--domain-id', str(ros_domain_id), '--output-dir',
            str(tmp_path), '--episodes', '100000']
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    proc = procs.start(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                       text=True)
     try:
         deadline = time.monotonic() + 60
         log = tmp_path / 'sim_clock.log'
         while not (log.exists() and 'all participants matched' in log.read_text()):
-            assert proc.poll() is None, proc.communicate()
+            assert proc.poll() is None, procs.finish(proc, 60)
             assert time.monotonic() < deadline, 'the run did not start'
             time.sleep(0.2)
         pids = {line.split()[0]: int(line.split()[1])
@@ -94,8 +95,7 @@ def test_ctrl_c_stops_every_node(tmp_path, ros_domain_id):
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        procs.cleanup(proc)
     assert proc.returncode != 0
     assert 'interrupted' in err
     assert [name for name, pid in pids.items() if alive(pid)] == []
@@ -134,17 +134,14 @@ def test_missing_node_is_reported_by_name(tmp_path, ros_domain_id):
     # participants give up on their own later or on the clock's 'aborted' status
     timeouts = {'sim_clock': 12.0, 'channel': 25.0, 'target': 25.0, 'metrics': 25.0,
                 'bs_agent': 25.0}
-    procs = [subprocess.Popen([str(BIN / name), '--ros-args', '-p',
-                               f'start_timeout_s:={t}'], stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True, env=env)
+    nodes = [procs.start([str(BIN / name), '--ros-args', '-p', f'start_timeout_s:={t}'],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
              for name, t in timeouts.items()]
     try:
-        results = [p.communicate(timeout=60) for p in procs]
+        results = [procs.finish(p, 60) for p in nodes]
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-    assert [p.returncode for p in procs] == [1] * 5
+        procs.cleanup(*nodes)
+    assert [p.returncode for p in nodes] == [1] * 5
     assert "never heard from ['uav']" in results[0][1]
     assert 'uav/pose: 0/1 publishers' in results[0][1]
 

@@ -16,6 +16,7 @@ import shutil
 import subprocess
 import sys
 
+import procs
 import pytest
 
 from uav_goal_comm.core.config import load_scenario
@@ -182,8 +183,8 @@ def test_ros_graph_across_two_hosts_equals_core_env(two_hosts, tmp_path, ros_dom
                '--timeout', '200']
         for o in overrides:
             cmd += ['--set', o]
-        return subprocess.Popen(host.command(cmd), stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+        return procs.start(host.command(cmd), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True, cwd=ROOT, env=env)
 
     before = a.veth_bytes()
     ground = run_all(a, b, GROUND, tmp_path / 'ground')
@@ -192,9 +193,7 @@ def test_ros_graph_across_two_hosts_equals_core_env(two_hosts, tmp_path, ros_dom
         air_out, air_err = air.communicate(timeout=260)
         ground_out, ground_err = ground.communicate(timeout=60)
     finally:
-        for proc in (air, ground):
-            if proc.poll() is None:
-                proc.kill()
+        procs.cleanup(air, ground)
     assert ground.returncode == 0, ground_out + ground_err
     assert air.returncode == 0, air_out + air_err
     assert 'P(success)' in ground_out and 'channel uav target finished' in air_out

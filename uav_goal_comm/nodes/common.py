@@ -4,7 +4,11 @@ ready/done handshake of a participant, and ``main``.
 
 from __future__ import annotations
 
+import faulthandler
+import os
 import signal
+import sys
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -43,6 +47,9 @@ EXIT_INTERRUPTED = 130
 
 #: wall-clock period of the handshake/watchdog timers; not a model number
 WATCHDOG_PERIOD_S = 0.05
+#: wall s a node's teardown (executor shutdown, destroy_node, rclpy shutdown) may take once
+#: its part of the run is over (teardown_watchdog); a healthy one takes well under 1 s
+TEARDOWN_TIMEOUT_S = 10.0
 #: wall-clock period of the liveness heartbeats during a run (participants on sim/ready, the
 #: clock on /clock); the silence that counts as death is the parameter liveness_timeout_s
 HEARTBEAT_PERIOD_S = 0.25
@@ -699,6 +706,42 @@ def log_startup_error(role: str, exc: Exception) -> None:
     reporter.destroy_node()
 
 
+class TeardownWatchdog:
+    """Armed before a node's teardown, disarmed after it. Seen in CI and under load, rarely:
+    a node whose part of the run was over stuck in rclpy / Fast DDS teardown, forever (with
+    `ros2 run` nothing stops it; run_all.sh's supervisor SIGKILLs it after --grace). A
+    teardown that takes longer than ``timeout_s`` wall s says so on stderr with every
+    thread's traceback and ends the process with the node's own exit code: what the node had
+    to do and write is done; only its goodbye to DDS is lost (its peers see it leave when its
+    lease ends). If the hang holds the GIL, so that no Python thread can run, faulthandler's
+    C thread prints the tracebacks and exits with code 1 five seconds later."""
+
+    def __init__(self, name: str, exit_code: int, timeout_s: float = TEARDOWN_TIMEOUT_S):
+        self.name, self.exit_code, self.timeout_s = name, exit_code, timeout_s
+        self._timer = threading.Timer(timeout_s, self._expire)
+        self._timer.daemon = True
+
+    def __enter__(self) -> TeardownWatchdog:
+        self._timer.start()
+        faulthandler.dump_traceback_later(self.timeout_s + 5.0, exit=True)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        faulthandler.cancel_dump_traceback_later()
+        self._timer.cancel()
+
+    def _expire(self) -> None:
+        faulthandler.cancel_dump_traceback_later()
+        try:
+            print(f'[{self.name}] teardown did not end within {self.timeout_s:g} s (rclpy / '
+                  f'DDS): exiting with code {self.exit_code}; where every thread was:',
+                  file=sys.stderr, flush=True)
+            faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+            sys.stdout.flush()
+        finally:
+            os._exit(self.exit_code)
+
+
 def run_node(node_class, args=None) -> int:
     """``main`` of every node: start, spin until the run ends, return the exit code."""
     # SIGINT / SIGTERM are this function's, not rclpy's (which would shut the context down
@@ -719,12 +762,14 @@ def run_node(node_class, args=None) -> int:
         return EXIT_STARTUP
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     node = executor = None
+    code = EXIT_ABORTED  # what an unexpected exception leaves
     try:
         try:
             node = node_class()
         except StartupError as exc:
             log_startup_error(node_class.role, exc)
-            return EXIT_STARTUP
+            code = EXIT_STARTUP
+            return code
         executor = make_executor(node.executor_name)
         executor.add_node(node)
         # spin_once in a loop: EventsExecutor.spin_until_future_complete (rclpy 7.1.6)
@@ -737,17 +782,21 @@ def run_node(node_class, args=None) -> int:
                 continue
             executor.spin_once(timeout_sec=WATCHDOG_PERIOD_S)
         if signals:
-            return EXIT_INTERRUPTED
-        return node.exit_code if node.exit_code is not None else EXIT_ABORTED
+            code = EXIT_INTERRUPTED
+        elif node.exit_code is not None:
+            code = node.exit_code
+        return code
     except (KeyboardInterrupt, ExternalShutdownException):
-        return EXIT_INTERRUPTED
+        code = EXIT_INTERRUPTED
+        return code
     finally:
-        if executor is not None:
-            # before destroy_node: an executor still holding the node's events made
-            # destroy_node spin (EventHandler.__exit__) after a finished run, seen in CI
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        with TeardownWatchdog(node_class.role, code):
+            if executor is not None:
+                # before destroy_node: an executor still holding the node's events made
+                # destroy_node spin (EventHandler.__exit__) after a finished run, seen in CI
+                executor.shutdown()
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
         for signum, handler in previous.items():
             signal.signal(signum, handler)
