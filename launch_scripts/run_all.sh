@@ -33,10 +33,12 @@
 #                       --nodes sim_clock,bs_agent,metrics here, --nodes channel,uav,target
 #                       there (see docs/ros_graph.md, "Two hosts")
 #   --no-record         do not record the run (default: a rosbag2 bag, metadata.yaml + MCAP,
-#                       of every topic in <output dir>/bag, by the recorder node)
+#                       of every topic in <output dir>/bag, by the recorder node; with
+#                       --nodes, the graph's one recorder runs where sim_clock runs)
 #   --no-plot           do not draw the run's PNGs (default: uav-goal-comm plot <output dir>)
 #   --viz               also start the viz node: visualization_msgs/MarkerArray on viz/markers
 #                       (BS, UAV, target, d_th circle) for RViz / Foxglove, recorded too
+#                       (with --nodes: where sim_clock runs)
 #   --wait-subscribers N  every publisher also waits for N more subscribers on each of its
 #                       topics but sim/ready before the run starts (e.g. a `ros2 topic echo`
 #                       on every topic, started first); a short run can end before they match
@@ -111,6 +113,13 @@ if [[ -n $subset ]]; then
   nodes=("${chosen[@]}")
 fi
 has_node() { [[ " ${nodes[*]} " == *" $1 "* ]]; }
+# The observers (recorder, viz) are one per graph, started with the clock: every publisher
+# waits for exactly extra_subscribers recorders and viz_subscribers viz, so with --nodes on
+# two hosts a second recorder would let a publisher start before a real reader matched (and
+# might itself match too late to hear the run end). The other host passes the same --record /
+# --viz, so its publishers wait for them too, and starts neither.
+observers_here=0 recording=0
+has_node sim_clock && observers_here=1
 # a resume restarts the whole graph, so respawn needs all six here (--nodes: off unless asked)
 [[ -n $respawn ]] || { [[ -n $subset ]] && respawn=0 || respawn=1; }
 
@@ -236,7 +245,9 @@ trap on_signal INT TERM
 
 echo "run_all: policy $policy, domain $ROS_DOMAIN_ID${namespace:+, namespace /$namespace}," \
      "nodes from $bin_dir, output $output_dir"
-if [[ $record == 1 ]]; then  # every publisher waits for it (extra_subscribers: 1)
+if [[ $record == 1 && $observers_here == 0 ]]; then
+  echo "run_all: the run is recorded where sim_clock runs"
+elif [[ $record == 1 ]]; then  # every publisher waits for it (extra_subscribers: 1)
   [[ -x $bin_dir/recorder ]] || die "node executable $bin_dir/recorder missing: run launch_scripts/setup.sh"
   rec_extra=()
   [[ $viz == 1 ]] && rec_extra=(-p "extra_topics:=['viz/markers:visualization_msgs/msg/MarkerArray']")
@@ -244,10 +255,11 @@ if [[ $record == 1 ]]; then  # every publisher waits for it (extra_subscribers: 
   [[ $respawn == 1 ]] && rec_extra+=(-p stop_after_abort:=false)
   "$bin_dir/recorder" "${ros_args[@]}" -p "bag_dir:=$output_dir/bag" "${rec_extra[@]}" \
     >"$output_dir/recorder.log" 2>&1 &
-  pid_of[recorder]=$!
+  pid_of[recorder]=$! recording=1
   echo "recorder ${pid_of[recorder]}" >>"$output_dir/pids"
 fi
-if [[ $viz == 1 ]]; then  # an observer, stopped with the recorder; the pose publishers wait for it
+# viz: an observer, stopped with the recorder; the pose publishers wait for it
+if [[ $viz == 1 && $observers_here == 1 ]]; then
   "$bin_dir/viz" "${ros_args[@]}" >"$output_dir/viz.log" 2>&1 &
   pid_of[viz]=$!
   echo "viz ${pid_of[viz]}" >>"$output_dir/pids"
@@ -261,7 +273,7 @@ supervise=(--output-dir "$output_dir" --bin-dir "$bin_dir" --grace "$grace_s"
 pid_of[supervisor]=$!
 start=$SECONDS
 while kill -0 "${pid_of[supervisor]}" 2>/dev/null; do
-  if [[ $record == 1 ]] && ! grep -q 'recording .* topics' "$output_dir/recorder.log" &&
+  if [[ -n ${pid_of[recorder]:-} ]] && ! grep -q 'recording .* topics' "$output_dir/recorder.log" &&
      ! kill -0 "${pid_of[recorder]}" 2>/dev/null; then
     echo "run_all: the recorder failed to start; $output_dir/recorder.log:" >&2
     tail -n 15 "$output_dir/recorder.log" >&2
@@ -296,12 +308,12 @@ grep -h 'finished .* TTIs in' "$output_dir/sim_clock.log" | sed 's/^.*\]: /sim_c
 "$python" -m uav_goal_comm.nodes.summary "$output_dir/summary.json"
 echo "run_all: per-TTI records in $output_dir/ttis.jsonl"
 # every node has exited: stop viz and the recorder, which closes the bag
-if ! stop_observers 120 || [[ $record == 1 && ! -f $output_dir/bag/metadata.yaml ]]; then
+if ! stop_observers 120 || [[ $recording == 1 && ! -f $output_dir/bag/metadata.yaml ]]; then
   echo "run_all: the recorder or viz did not stop cleanly; see $output_dir/recorder.log," \
        "$output_dir/viz.log" >&2
   exit 1
 fi
-[[ $record == 1 ]] && echo "run_all: rosbag2 bag (MCAP) of every topic in $output_dir/bag"
+[[ $recording == 1 ]] && echo "run_all: rosbag2 bag (MCAP) of every topic in $output_dir/bag"
 if [[ $plot == 1 ]]; then
   "$python" -m uav_goal_comm.cli plot "$output_dir" --quiet || {
     echo "run_all: plotting failed" >&2; exit 1; }

@@ -1,13 +1,14 @@
 """Two hosts on one machine: network namespaces joined by a veth pair (made here, removed after).
 
 Each namespace has only its loopback and its veth end, addressed from 198.18.0.0/15 (RFC 2544's
-benchmarking range), and no route anywhere else: every packet of these tests stays on the
-pair. A Ray head in one and a worker in the other run a sensitivity sweep that must equal the
-in-process one; the ROS graph split into its ground side (sim_clock, bs_agent, metrics) and
-its air side (channel, uav, target) must write the records of the core env. Skipped where
-namespaces cannot be made (not root, no ``ip``).
+benchmarking range), multicast routed to the veth (DDS discovery) and no route anywhere
+else: every packet of these tests stays on the pair. A Ray head in one and a worker in the
+other run a sensitivity sweep that must equal the in-process one; the ROS graph split into
+its ground side (sim_clock, bs_agent, metrics) and its air side (channel, uav, target) must
+write the records of the core env. Skipped where namespaces cannot be made (not root, no ``ip``).
 """
 
+import collections
 import json
 import os
 from pathlib import Path
@@ -18,9 +19,11 @@ import sys
 
 import procs
 import pytest
+from rosbags.rosbag2 import Reader
 
 from uav_goal_comm.core.config import load_scenario
 from uav_goal_comm.core.policies import PController
+from uav_goal_comm.nodes import protocol
 from uav_goal_comm.nodes.reference import first_difference
 from uav_goal_comm.nodes.reference import reference_records
 
@@ -94,6 +97,8 @@ def two_hosts():
             _ip('-n', host.netns, 'addr', 'add', f'{host.address}/30', 'dev', host.veth)
             _ip('-n', host.netns, 'link', 'set', 'lo', 'up')
             _ip('-n', host.netns, 'link', 'set', host.veth, 'up')
+            # multicast (DDS discovery with ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET) over the pair
+            _ip('-n', host.netns, 'route', 'add', '224.0.0.0/4', 'dev', host.veth)
         yield a, b
     finally:
         for netns in made:
@@ -103,8 +108,9 @@ def two_hosts():
 def test_namespaces_are_removed_and_isolated(two_hosts):
     a, b = two_hosts
     routes = _ip('-n', a.netns, 'route', 'show').stdout
-    assert routes.strip() == f'198.18.0.0/30 dev {a.veth} proto kernel scope link src ' \
-        f'{a.address}', routes  # no default route: nothing leaves the pair
+    assert [line.strip() for line in routes.strip().splitlines()] == [
+        f'198.18.0.0/30 dev {a.veth} proto kernel scope link src {a.address}',
+        f'224.0.0.0/4 dev {a.veth} scope link'], routes  # no default route: all on the pair
     listed = _ip('netns', 'list').stdout
     assert a.netns in listed and b.netns in listed
 
@@ -175,9 +181,12 @@ def test_ros_graph_across_two_hosts_equals_core_env(two_hosts, tmp_path, ros_dom
     overrides = ['timing.episode_ttis=20']
     episodes, seed = 2, 5
 
-    def run_all(host, peer, subset, out):
+    def run_all(host, subset, out):
+        # multicast discovery on the pair (the fixture routes 224.0.0.0/4 to the veth), as
+        # docs/ros_graph.md's two-host example does; not ROS_STATIC_PEERS: see there
         env = dict(os.environ, FASTDDS_BUILTIN_TRANSPORTS='UDPv4',
-                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_STATIC_PEERS=peer.address)
+                   ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET')
+        env.pop('ROS_STATIC_PEERS', None)
         cmd = ['bash', str(RUN_ALL), '--nodes', subset, '--domain-id', str(ros_domain_id),
                '--episodes', str(episodes), '--seed', str(seed), '--output-dir', str(out),
                '--timeout', '200']
@@ -187,17 +196,31 @@ def test_ros_graph_across_two_hosts_equals_core_env(two_hosts, tmp_path, ros_dom
                            text=True, cwd=ROOT, env=env)
 
     before = a.veth_bytes()
-    ground = run_all(a, b, GROUND, tmp_path / 'ground')
-    air = run_all(b, a, AIR, tmp_path / 'air')
+    ground = run_all(a, GROUND, tmp_path / 'ground')
+    air = run_all(b, AIR, tmp_path / 'air')
     try:
-        air_out, air_err = air.communicate(timeout=260)
-        ground_out, ground_err = ground.communicate(timeout=60)
+        air_out, air_err = procs.finish(air, 260, 'the air side')
+        # the ground side closes the bag after the run (run_all.sh gives its recorder 120 s)
+        ground_out, ground_err = procs.finish(ground, 200, 'the ground side')
     finally:
         procs.cleanup(air, ground)
     assert ground.returncode == 0, ground_out + ground_err
     assert air.returncode == 0, air_out + air_err
     assert 'P(success)' in ground_out and 'channel uav target finished' in air_out
     assert not (tmp_path / 'air' / 'ttis.jsonl').exists()  # metrics ran on the ground side
+    # the graph's one recorder runs with the clock; the air side's publishers waited for it
+    assert (tmp_path / 'ground' / 'bag' / 'metadata.yaml').is_file()
+    assert not (tmp_path / 'air' / 'bag').exists()
+    assert 'the run is recorded where sim_clock runs' in air_out
+    with Reader(tmp_path / 'ground' / 'bag') as reader:  # both sides' messages, all of them
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    sent = collections.Counter()
+    for ledger in json.loads((tmp_path / 'ground' / 'summary.json').read_text())[
+            'accounting'].values():
+        sent.update(ledger['sent'])
+    for key in ('bs_command', 'channel_ack', 'uav_pose', 'target_odom', 'metrics_tti'):
+        name = '/' + protocol.TOPICS[key].name
+        assert counts[name] == sent[key] >= episodes * 20, (name, counts[name], sent[key])
     records = [json.loads(line)
                for line in (tmp_path / 'ground' / 'ttis.jsonl').read_text().splitlines()]
     scenario = load_scenario(None, overrides + [f'seed={seed}'])

@@ -114,8 +114,11 @@ class Recorder(Node):
         if topic == self._status_topic:
             status = deserialize_message(data, DiagnosticArray).status
             ends = ('finished', 'aborted') if self.stop_after_abort else ('finished',)
-            if status and status[0].message.startswith(ends):
+            if status and status[0].message.startswith(ends) and not self.run_over:
                 self.run_over = True
+                self.get_logger().info(
+                    f'the run is over ({status[0].message!r} on sim/status): closing the bag '
+                    f'after {self.quiet_s:g} s without a message')
             self._aborted = bool(status) and status[0].message.startswith('aborted')
         if topic not in self._qos_known:  # the publishers' offered QoS, while they exist
             self._qos_known.add(topic)
