@@ -54,11 +54,12 @@ def _ros2(env, *args):
                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
-def _pub_once(env, node_name, topic, type_name, values, subscribers):
+def _pub_once(env, node_name, topic, type_name, values, subscribers, keep_alive_s=0.1):
     """`ros2 topic pub --once`: it waits for ``subscribers`` matched readers, publishes,
-    stays 0.1 s and exits."""
+    stays ``keep_alive_s`` (the CLI's default 0.1 s) and exits."""
     return _ros2(env, 'topic', 'pub', '--once', '-w', str(subscribers),
-                 '--max-wait-time-secs', '120', '-n', node_name, topic, type_name, values)
+                 '--max-wait-time-secs', '120', '--keep-alive', str(keep_alive_s),
+                 '-n', node_name, topic, type_name, values)
 
 
 def _finish(proc, timeout=600):
@@ -97,8 +98,12 @@ def _logs(out):
 
 def test_a_pose_published_before_the_start_changes_nothing(tmp_path, ros_domain_id):
     env = _env(ros_domain_id)
-    # a default PoseStamped() (stamp 0), as soon as bs_agent and channel subscribe
-    pub = _pub_once(env, 'early_pose', '/uav/pose', 'geometry_msgs/msg/PoseStamped', '{}', 2)
+    # a default PoseStamped() (stamp 0), as soon as bs_agent and channel subscribe. The CLI
+    # stays 10 s after it published: its writer may see a reader match before the reader
+    # sees it, and a writer gone after 0.1 s left its one RELIABLE sample undelivered (CI
+    # rehearsal: both nodes 0 rejected, the run unchanged)
+    pub = _pub_once(env, 'early_pose', '/uav/pose', 'geometry_msgs/msg/PoseStamped', '{}', 2,
+                    keep_alive_s=10)
     try:
         # its publisher exists (it says so once it waits) before the nodes do
         deadline = time.monotonic() + 120
