@@ -54,12 +54,34 @@ def _ros2(env, *args):
                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
-def _pub_once(env, node_name, topic, type_name, values, subscribers, keep_alive_s=0.1):
+#: wall s a `--once` CLI stays after it published (ros2 topic pub's default is 0.1 s). Its
+#: writer may see a reader match before the reader sees the writer; a writer gone 0.1 s after
+#: its one RELIABLE sample left it undelivered (CI rehearsal: both nodes 0 rejected, the run
+#: unchanged). Staying, it delivers the sample by reliable repair once the reader matches.
+KEEP_ALIVE_S = 10
+
+
+def _pub_once(env, node_name, topic, type_name, values, subscribers):
     """`ros2 topic pub --once`: it waits for ``subscribers`` matched readers, publishes,
-    stays ``keep_alive_s`` (the CLI's default 0.1 s) and exits."""
+    stays KEEP_ALIVE_S and exits."""
     return _ros2(env, 'topic', 'pub', '--once', '-w', str(subscribers),
-                 '--max-wait-time-secs', '120', '--keep-alive', str(keep_alive_s),
+                 '--max-wait-time-secs', '120', '--keep-alive', str(KEEP_ALIVE_S),
                  '-n', node_name, topic, type_name, values)
+
+
+def _published(pub, run, timeout_s=180):
+    """Wait until the `--once` CLI ``pub`` has published (its 'publisher: beginning loop'
+    line); returns whether the run ``run`` was still going then. False also if the CLI
+    exited first, or the run ended while the CLI was still waiting for its readers (it says
+    so every second)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and run.poll() is None:
+        line = pub.stdout.readline()
+        if 'publisher: beginning loop' in line:
+            return run.poll() is None
+        if not line:  # the CLI exited
+            return False
+    return False
 
 
 def _finish(proc, timeout=600):
@@ -98,12 +120,8 @@ def _logs(out):
 
 def test_a_pose_published_before_the_start_changes_nothing(tmp_path, ros_domain_id):
     env = _env(ros_domain_id)
-    # a default PoseStamped() (stamp 0), as soon as bs_agent and channel subscribe. The CLI
-    # stays 10 s after it published: its writer may see a reader match before the reader
-    # sees it, and a writer gone after 0.1 s left its one RELIABLE sample undelivered (CI
-    # rehearsal: both nodes 0 rejected, the run unchanged)
-    pub = _pub_once(env, 'early_pose', '/uav/pose', 'geometry_msgs/msg/PoseStamped', '{}', 2,
-                    keep_alive_s=10)
+    # a default PoseStamped() (stamp 0), as soon as bs_agent and channel subscribe
+    pub = _pub_once(env, 'early_pose', '/uav/pose', 'geometry_msgs/msg/PoseStamped', '{}', 2)
     try:
         # its publisher exists (it says so once it waits) before the nodes do
         deadline = time.monotonic() + 120
@@ -153,8 +171,8 @@ def test_a_forged_finished_and_a_forged_aborted_are_refused(tmp_path, ros_domain
         pubs = [_pub_once(env, name, '/sim/status', 'diagnostic_msgs/msg/DiagnosticArray',
                           values, len(protocol.PARTICIPANTS) + 1)
                 for name, values in forged.items()]
+        published_during_the_run = all([_published(p, run) for p in pubs])
         results = [_finish(p, 180) for p in pubs]
-        published_during_the_run = run.poll() is None
         code, text = _finish(run)
     finally:
         for proc in pubs + [run]:
@@ -187,12 +205,9 @@ def test_a_once_publisher_during_the_run_is_named_or_changes_nothing(tmp_path, r
         pub = _pub_once(env, 'oneshot', '/uav/pose', 'geometry_msgs/msg/PoseStamped',
                         f'{{header: {{stamp: {{sec: {protocol.RUN_EPOCH_NS // protocol.NS_PER_S}'
                         '}}, pose: {position: {x: 5.0}}}', 1)
-        # until the CLI has published and exited, or the run ended (the clock may see the
-        # CLI's publisher and abort before it matched anyone: then it waits in vain)
-        deadline = time.monotonic() + 180
-        while pub.poll() is None and run.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.1)
-        published_during_the_run = pub.poll() is not None and run.poll() is None
+        # until the CLI has published, or the run ended (the clock may see the CLI's
+        # publisher and abort before it matched anyone: then it waits in vain)
+        published_during_the_run = _published(pub, run)
         code, text = _finish(run)
         if code == 0:
             pub_code, pub_text = _finish(pub, 180)
