@@ -70,19 +70,23 @@ def _finish(proc, timeout_s=240):
 
 
 def _kill_at(out, proc, kills, sig=signal.SIGKILL):
-    """Send ``sig`` to each (role, TTI) of ``kills`` once the records reach that TTI (and
-    the latest process of the role is a new one); returns [(role, pid, unix time)]."""
+    """Send ``sig`` to each (role, TTI) of ``kills`` once the records reach that TTI, the
+    whole graph restarted after the previous one; returns [(role, pid, unix time)]."""
     sent = []
+    previous = None  # every role's pid when the previous signal went out
     for role, tti in kills:
-        _wait_for(out, proc, tti)
-        pid = pids(out)[role]
-        while any(pid == p for _, p, _ in sent):  # the graph is still being restarted
+        # a death restarts every node (the supervisor kills the rest): until each role has a
+        # new process, a role's listed pid may be one the supervisor is killing (CI
+        # rehearsal: ProcessLookupError for the second kill, of another role)
+        deadline = time.monotonic() + 120
+        while previous is not None and any(pids(out)[r] == p for r, p in previous.items()):
             assert proc.poll() is None, procs.finish(proc, 60)
+            assert time.monotonic() < deadline, f'the graph was not restarted: {pids(out)}'
             time.sleep(0.05)
-            pid = pids(out)[role]
         _wait_for(out, proc, tti)
-        os.kill(pid, sig)
-        sent.append((role, pid, time.time()))
+        previous = pids(out)
+        os.kill(previous[role], sig)
+        sent.append((role, previous[role], time.time()))
     return sent
 
 
