@@ -27,7 +27,7 @@ def kill(proc: subprocess.Popen):
     """SIGKILL ``proc``'s whole process group; returns what it wrote, (stdout, stderr)."""
     try:
         os.killpg(proc.pid, signal.SIGKILL)
-    except ProcessLookupError:  # the group is gone already
+    except (ProcessLookupError, PermissionError):  # the group is gone already
         pass
     try:
         return proc.communicate(timeout=KILL_S)
@@ -69,9 +69,10 @@ def cleanup(*procs) -> None:
     for proc in procs:
         if proc is None:
             continue
+        if proc.returncode is None:
+            kill(proc)
+            continue
         try:
             os.killpg(proc.pid, signal.SIGKILL)
         except (ProcessLookupError, PermissionError):
             pass
-        if proc.returncode is None:
-            kill(proc)

@@ -48,7 +48,7 @@ EXIT_INTERRUPTED = 130
 #: wall-clock period of the handshake/watchdog timers; not a model number
 WATCHDOG_PERIOD_S = 0.05
 #: wall s a node's teardown (executor shutdown, destroy_node, rclpy shutdown) may take once
-#: its part of the run is over (teardown_watchdog); a healthy one takes well under 1 s
+#: its part of the run is over (TeardownWatchdog); a healthy one takes well under 1 s
 TEARDOWN_TIMEOUT_S = 10.0
 #: wall-clock period of the liveness heartbeats during a run (participants on sim/ready, the
 #: clock on /clock); the silence that counts as death is the parameter liveness_timeout_s
@@ -742,6 +742,18 @@ class TeardownWatchdog:
             os._exit(self.exit_code)
 
 
+def teardown(name: str, exit_code: int, node, executor) -> None:
+    """End a node process's ROS side, under a TeardownWatchdog: the executor first (before
+    destroy_node: an executor still holding the node's events made destroy_node spin in
+    EventHandler.__exit__ after a finished run, seen in CI), then the node, then rclpy."""
+    with TeardownWatchdog(name, exit_code):
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
 def run_node(node_class, args=None) -> int:
     """``main`` of every node: start, spin until the run ends, return the exit code."""
     # SIGINT / SIGTERM are this function's, not rclpy's (which would shut the context down
@@ -790,13 +802,6 @@ def run_node(node_class, args=None) -> int:
         code = EXIT_INTERRUPTED
         return code
     finally:
-        with TeardownWatchdog(node_class.role, code):
-            if executor is not None:
-                # before destroy_node: an executor still holding the node's events made
-                # destroy_node spin (EventHandler.__exit__) after a finished run, seen in CI
-                executor.shutdown()
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
+        teardown(node_class.role, code, node, executor)
         for signum, handler in previous.items():
             signal.signal(signum, handler)

@@ -19,7 +19,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from .common import EXIT_STARTUP
-from .common import TeardownWatchdog
+from .common import teardown
 
 
 def run_observer(name: str, make_node: Callable[[], Node],
@@ -55,9 +55,4 @@ def run_observer(name: str, make_node: Callable[[], Node],
     finally:
         if node is not None:
             close(node)
-        with TeardownWatchdog(name, 0):  # what the node wrote is closed by now
-            if node is not None:
-                if executor is not None:
-                    executor.shutdown()  # before destroy_node, as common.run_node does
-                node.destroy_node()
-            rclpy.try_shutdown()
+        teardown(name, 0, node, executor)  # what the node wrote is closed by now
