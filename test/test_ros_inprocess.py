@@ -10,6 +10,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_msgs.msg import Header
 
 from uav_goal_comm.core.config import load_scenario
@@ -18,6 +19,7 @@ from uav_goal_comm.core.policies import PController
 from uav_goal_comm.core.policies import VelocityOracle
 from uav_goal_comm.nodes import messages
 from uav_goal_comm.nodes import protocol
+from uav_goal_comm.nodes import recorder
 from uav_goal_comm.nodes.inprocess import run_in_process
 from uav_goal_comm.nodes.reference import first_difference
 from uav_goal_comm.nodes.reference import reference_records
@@ -178,3 +180,63 @@ def test_a_vanished_participant_is_reported_by_name(ros_domain_id):
     assert clock.exit_code == 1
     assert 'disappeared' in clock.reason and 'uav' in clock.reason
     assert set(run.exit_codes.values()) == {1}  # everyone stops on the clock's 'aborted'
+
+
+def _silent_reader(context):
+    """A reader on every topic (as the recorder subscribes) that never announces itself."""
+    node = Node('silent_reader', context=context)
+    for topic in protocol.TOPICS.values():
+        node.create_subscription(recorder.message_class(topic.type_name), topic.name,
+                                 lambda _msg: None, recorder.RECORD_QOS)
+    return node
+
+
+def test_the_clock_waits_for_the_recorders_side_of_every_match(ros_domain_id):
+    # every publisher counts the silent reader as its extra subscriber, so only the clock's
+    # wait for sim/recorder keeps the run from starting
+    run = run_in_process({'scenario_overrides': OVERRIDES, 'extra_subscribers': 1,
+                          'start_timeout_s': 5.0},
+                         domain_id=ros_domain_id, timeout_s=60.0,
+                         before_spin=lambda nodes, context: [_silent_reader(context)])
+    clock = run.nodes['sim_clock']
+    assert clock.exit_code == 1 and not clock.started
+    assert 'not started after start_timeout_s' in clock.reason
+    assert 'recorders matched: 0/1' in clock.reason and 'unmatched: none' in clock.reason
+    assert run.records == []
+
+
+def test_a_recorder_in_the_graph_announces_its_matches_and_the_run_starts(ros_domain_id,
+                                                                          tmp_path):
+    made = []
+
+    def add_recorder(nodes, context):
+        made.append(recorder.Recorder(context=context, parameter_overrides=[
+            Parameter('bag_dir', value=str(tmp_path / 'bag'))]))
+        return made
+
+    run = run_in_process({'scenario_overrides': OVERRIDES, 'extra_subscribers': 1},
+                         {'sim_clock': {'episodes': 2}}, domain_id=ros_domain_id,
+                         timeout_s=120.0, before_spin=add_recorder)
+    made[0].close()
+    assert set(run.exit_codes.values()) == {0}
+    assert run.nodes['sim_clock'].recorders == {'/recorder'}
+    assert made[0].matched
+    assert len(run.records) == 2 * 20
+
+
+def test_a_recorder_alone_names_every_publisher_it_waits_for(ros_domain_id, tmp_path):
+    import rclpy
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_domain_id)
+    try:
+        node = recorder.Recorder(context=context, parameter_overrides=[
+            Parameter('bag_dir', value=str(tmp_path / 'bag'))])
+        missing = node.unmatched()
+        assert len(missing) == len(protocol.TOPICS)
+        assert '/uav/pose: 0/1 publishers' in missing and '/diagnostics: 0/6 publishers' in missing
+        node._announce()
+        assert not node.matched
+        node.close()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

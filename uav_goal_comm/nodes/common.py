@@ -135,9 +135,11 @@ class SimNode(Node):
                                           'other nodes to match before giving up, s',
                                           low=0.1, high=3600.0)
         self.extra_subscribers = self.param(
-            'extra_subscribers', 0, 'extra subscribers (the recorder of run_all.sh --record) '
-            'every publisher of this node waits for before the run starts, so the bag misses '
-            'nothing', low=0, high=16, read_only=True)
+            'extra_subscribers', 0, 'recorders (run_all.sh --record) every publisher of this '
+            'node waits for before the run starts; the clock also waits until that many '
+            f'announced on {protocol.RECORDER_READY.name} that they matched every publisher '
+            '(their side of the match), so the bag misses nothing', low=0, high=16,
+            read_only=True)
         self.observer_subscribers = self.param(
             'observer_subscribers', 0, 'more subscribers (run_all.sh --wait-subscribers, '
             'e.g. ros2 topic echo) every publisher of this node but sim/ready waits for '

@@ -114,6 +114,26 @@ TOPICS = {
 }
 
 
+#: The recorders' announcement, beside the graph (not in TOPICS: not recorded, not guarded,
+#: not a lock-step topic). A publisher that counts the recorder among its subscribers knows
+#: only its own side of the match; the recorder's reader matches the publisher when discovery
+#: reaches the recorder's side, which can be later, and what was sent before that need not
+#: reach it: a CI run across two hosts (discovery over a veth) recorded 6 of the 40 uav/pose
+#: its ledgers sent, though every publisher had counted the recorder. So each
+#: recorder publishes its node name here, every RECORDER_ANNOUNCE_PERIOD_S, while every one
+#: of its subscriptions has matched the publishers that TOPICS names; the clock starts the run
+#: only after it heard ``extra_subscribers`` of them.
+RECORDER_READY = Topic('sim/recorder', 'std_msgs/msg/Header', ('recorder',), (CLOCK,),
+                       'a recorder has matched every publisher of the graph '
+                       '(frame_id = its node name); repeated while it has')
+RECORDER_ANNOUNCE_PERIOD_S = 0.25
+
+
+def publishers_expected(key: str) -> int:
+    """How many publishers the protocol puts on topic ``key`` (one node per role)."""
+    return len(TOPICS[key].publishers)
+
+
 #: the topics whose publishers the clock checks against the handshake (every lock-step and
 #: control topic; not the observer topics diagnostics and metrics/episode)
 GUARDED_TOPICS = tuple(k for k in TOPICS if k not in ('diagnostics', 'metrics_episode'))

@@ -1,8 +1,11 @@
 """recorder: writes every topic of the run into a rosbag2 bag (metadata.yaml + MCAP), as
 ``ros2 bag record -s mcap`` would (rosbag2 itself is not on PyPI).
 
-It is an observer, off the lock-step path: no participant waits for it, it publishes
-nothing, and it takes the serialized CDR bytes (``raw=True``) without deserializing them.
+It is an observer, off the lock-step path: no participant waits for its messages, and it
+takes the serialized CDR bytes (``raw=True``) without deserializing them. Its one
+publication is ``sim/recorder`` (protocol.RECORDER_READY): while every subscription has
+matched the publishers ``protocol.TOPICS`` names, it announces so, and the clock starts the
+run only after that (with ``extra_subscribers`` set), so the bag misses nothing.
 The topics are those of ``protocol.TOPICS`` (plus any ``extra_topics``), under the node's
 namespace. run_all.sh starts it before the simulation. Once ``sim/status`` says the run
 finished or aborted (unless ``stop_after_abort`` is false: run_all.sh --respawn may resume
@@ -23,11 +26,13 @@ from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from std_msgs.msg import Header
 
 from uav_goal_comm.bag import BagError
 from uav_goal_comm.bag import BagWriter
 from uav_goal_comm.bag import qos_dict
 
+from . import messages
 from . import protocol
 from .common import steady_clock
 from .observer import run_observer
@@ -77,6 +82,8 @@ class Recorder(Node):
         if not bag_dir:
             raise BagError('parameter bag_dir is empty: where should the bag go?')
         topics = {t.name: t.type_name for t in protocol.TOPICS.values()}
+        #: topic name -> publishers to match before announcing (extra topics: none waited for)
+        wanted = {t.name: protocol.publishers_expected(k) for k, t in protocol.TOPICS.items()}
         for item in extra:
             if item:
                 name, _, type_name = item.partition(':')
@@ -91,14 +98,43 @@ class Recorder(Node):
         self.done = False
         self._last_message_s = time.monotonic()
         self.create_timer(0.1, self._check_done, clock=steady_clock())
+        self._matching = []  # (subscription, resolved name, publishers wanted)
         for name, type_name in topics.items():
             resolved = self.resolve_topic_name(name)
             self._resolved[resolved] = name
             self.bag.add_topic(resolved, type_name, [])
-            self.create_subscription(message_class(type_name), name,
-                                     lambda data, topic=resolved: self._on_message(topic, data),
-                                     RECORD_QOS, raw=True)
+            sub = self.create_subscription(
+                message_class(type_name), name,
+                lambda data, topic=resolved: self._on_message(topic, data), RECORD_QOS, raw=True)
+            if wanted.get(name):
+                self._matching.append((sub, resolved, wanted[name]))
+        self.matched = False  # every subscription has matched its publishers (now)
+        self._ready_pub = self.create_publisher(Header, protocol.RECORDER_READY.name,
+                                                messages.OBSERVER_QOS)
+        self.create_timer(protocol.RECORDER_ANNOUNCE_PERIOD_S, self._announce,
+                          clock=steady_clock())
         self.get_logger().info(f'recording {len(topics)} topics into {bag_dir}')
+
+    def unmatched(self) -> list[str]:
+        """The subscriptions that have matched fewer publishers than the protocol puts there
+        (matched on this reader's side: what a publisher's count cannot tell)."""
+        return [f'{topic}: {sub.get_publisher_count()}/{want} publishers'
+                for sub, topic, want in self._matching if sub.get_publisher_count() < want]
+
+    def _announce(self) -> None:
+        missing = self.unmatched()
+        if missing:
+            if self.matched:
+                self.get_logger().info(f'publishers gone (a restart?): {", ".join(missing)}')
+            self.matched = False
+            self.get_logger().info(f'waiting for publishers: {", ".join(missing)}',
+                                   throttle_duration_sec=5.0)
+            return
+        if not self.matched:
+            self.matched = True
+            self.get_logger().info('every subscription has matched its publishers; '
+                                   f'announcing it on {protocol.RECORDER_READY.name}')
+        self._ready_pub.publish(Header(frame_id=self.get_fully_qualified_name()))
 
     def _check_done(self) -> None:
         quiet_s = time.monotonic() - self._last_message_s

@@ -1,7 +1,9 @@
 """sim_clock: the only publisher of /clock; it starts, observes and ends the run.
 
 It waits until the five participants have announced (sim/ready) that all their endpoints
-have matched and that they built the same scenario, then announces 'running' on sim/status.
+have matched and that they built the same scenario (and, with ``extra_subscribers``, until
+that many recorders announced on sim/recorder that they matched every publisher), then
+announces 'running' on sim/status.
 It is not on the per-TTI path (the participants run the causal lock-step of protocol.py): it
 learns every participant's progress from the stamp of its sim/ready heartbeat and publishes
 /clock at the pace of the slowest, every HEARTBEAT_PERIOD_S (also its own sign of life). When
@@ -88,6 +90,12 @@ class SimClockNode(SimNode):
         self._guarded = {key: self.resolve_topic_name(protocol.TOPICS[key].name)
                          for key in protocol.GUARDED_TOPICS}
         self._unsettled_since: float | None = None  # an endpoint's node name is not known yet
+        #: the recorders that announced they matched every publisher (protocol.RECORDER_READY):
+        #: the run starts after extra_subscribers of them
+        self.recorders: set[str] = set()
+        if self.extra_subscribers:
+            self.create_subscription(Header, protocol.RECORDER_READY.name, self._on_recorder,
+                                     messages.OBSERVER_QOS)
         self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog, clock=steady_clock())
 
     def _set_t0(self) -> None:
@@ -145,6 +153,10 @@ class SimClockNode(SimNode):
                        'give every node the same scenario_file and scenario_overrides')
             return
         self.ready[info.role] = info
+
+    def _on_recorder(self, msg: Header) -> None:
+        if not self.started and msg.frame_id:
+            self.recorders.add(msg.frame_id)
 
     def _start(self) -> None:
         # before the run's clocks start: a node's first log line costs rclpy ~20 ms of CPU
@@ -320,7 +332,8 @@ class SimClockNode(SimNode):
             unheard = [r for r in protocol.PARTICIPANTS if r not in self.ready]
             waiting = {r: i.waiting for r, i in self.ready.items() if i.waiting}
             unmatched = self.unmatched()
-            if not unheard and not waiting and not unmatched:
+            recorders = len(self.recorders) >= self.extra_subscribers
+            if not unheard and not waiting and not unmatched and recorders:
                 found = self._check_intruders(now)
                 if found:
                     self.abort(f'refusing to start: publishers the handshake did not announce '
@@ -332,7 +345,9 @@ class SimClockNode(SimNode):
                 self.abort(f'not started after start_timeout_s = {self.start_timeout_s} s: '
                            f'never heard from {unheard or "none"}; participants waiting for '
                            f'matches: {waiting or "none"}; clock endpoints unmatched: '
-                           f'{unmatched or "none"}')
+                           f'{unmatched or "none"}; recorders matched: '
+                           f'{len(self.recorders)}/{self.extra_subscribers} '
+                           f'({sorted(self.recorders) or "none"}; see recorder.log)')
             return
         if now - self._pulse_s >= HEARTBEAT_PERIOD_S:  # the participants' sign of life
             self._pulse_s = now
