@@ -122,13 +122,17 @@ class Recorder(Node):
                 for sub, topic, want in self._matching if sub.get_publisher_count() < want]
 
     def _announce(self) -> None:
+        if self.run_over:  # nothing more to start
+            return
         missing = self.unmatched()
         if missing:
             if self.matched:
-                self.get_logger().info(f'publishers gone (a restart?): {", ".join(missing)}')
+                self.get_logger().info('fewer publishers than the protocol names (the run '
+                                       f'ended, or nodes restart): {", ".join(missing)}')
+            else:
+                self.get_logger().info(f'waiting for publishers: {", ".join(missing)}',
+                                       throttle_duration_sec=5.0)
             self.matched = False
-            self.get_logger().info(f'waiting for publishers: {", ".join(missing)}',
-                                   throttle_duration_sec=5.0)
             return
         if not self.matched:
             self.matched = True
