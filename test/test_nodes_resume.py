@@ -140,3 +140,38 @@ def test_a_node_that_does_not_exit_after_the_run_finished_is_killed(tmp_path, su
     assert time.monotonic() - start < 10
     assert sup.procs['metrics'].poll() == -9
     assert 'metrics did not exit within --grace 0.5 s: killed' in out.getvalue()
+
+
+@pytest.mark.parametrize('ending, summary, code', [
+    ('gil', {'complete': True, 'failed': False}, 0),   # the watchdog's backstop: named, counts
+    ('gil', {'complete': False, 'failed': True}, 1),   # ... but only with a complete summary
+    ('exit1', {'complete': True, 'failed': False}, 1),  # exit 1 without the backstop: a failure
+])
+def test_a_teardown_hung_with_the_gil_after_the_run_finished_is_named_not_failed(
+        tmp_path, ending, summary, code):
+    """Seen in CI: after a finished run, uav's teardown hung inside rclpy's destroy_node
+    with the GIL held; TeardownWatchdog's faulthandler backstop ended it with code 1."""
+    (tmp_path / 'summary.json').write_text(json.dumps(summary))
+    script = {'gil': ('import re\nfrom uav_goal_comm.nodes.common import TeardownWatchdog\n'
+                      'with TeardownWatchdog("metrics", 0, timeout_s=0.2):\n'
+                      "    re.match(r'(a+)+$', 'a' * 64 + 'b')\n"),
+              'exit1': 'import sys, time; time.sleep(0.5); sys.exit(1)'}[ending]
+    out = io.StringIO()
+    sup = supervisor.Supervisor(tmp_path, tmp_path, ['sim_clock', 'metrics'], [], grace_s=60,
+                                out=out)
+    log = open(tmp_path / 'metrics.log', 'w')
+
+    def start_all(resume):
+        sup.procs.update(sim_clock=_child((0, 0.1)), metrics=subprocess.Popen(
+            [sys.executable, '-c', script], stdout=log, stderr=subprocess.STDOUT))
+    sup.start_all = start_all
+    try:
+        assert sup.run() == code, out.getvalue()
+    finally:
+        log.close()
+        for proc in sup.procs.values():
+            proc.kill()
+            proc.wait()
+    assert sup.procs['metrics'].returncode == 1
+    named = 'the teardown of metrics (rclpy / DDS) hung with the GIL held' in out.getvalue()
+    assert named == (ending == 'gil'), out.getvalue()

@@ -8,6 +8,8 @@ import time
 
 import procs
 
+from uav_goal_comm.nodes import supervisor
+
 HANG = {
     # the GIL released (a wait in DDS, a sleep): the Python timer ends it with the node's code
     'sleep': 'import time; time.sleep(60)',
@@ -32,6 +34,7 @@ def test_a_hung_teardown_exits_with_the_nodes_code_and_says_where():
     code, stderr, wall_s = _hang_in_teardown('sleep', 0)
     assert code == 0, stderr
     assert '[uav] teardown did not end within 1 s' in stderr and 'exiting with code 0' in stderr
+    assert not supervisor.TEARDOWN_BACKSTOP.search(stderr)
     assert 'File "<string>", line 3' in stderr, stderr  # the traceback names the hang
     assert wall_s < 30
 
@@ -41,6 +44,8 @@ def test_a_teardown_hung_with_the_gil_held_still_ends():
     assert code == 1, stderr  # faulthandler's exit: the run sees a failed node, not a hang
     assert 'Timeout (0:00:06)!' in stderr and 'File "<string>", line 3' in stderr, stderr
     assert wall_s < 30
+    # how run_all.sh's supervisor tells it from a failure once the run has finished
+    assert supervisor.TEARDOWN_BACKSTOP.search(stderr)
 
 
 def test_a_quick_teardown_is_left_alone():

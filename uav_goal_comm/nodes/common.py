@@ -716,7 +716,9 @@ class TeardownWatchdog:
     thread's traceback and ends the process with the node's own exit code: what the node had
     to do and write is done; only its goodbye to DDS is lost (its peers see it leave when its
     lease ends). If the hang holds the GIL, so that no Python thread can run, faulthandler's
-    C thread prints the tracebacks and exits with code 1 five seconds later."""
+    C thread prints the tracebacks and exits with code 1 five seconds later; run_all.sh's
+    supervisor recognizes that after a finished run (its ``TEARDOWN_BACKSTOP``). Seen so in CI:
+    the hang was inside rclpy's ``destroy_node`` (``destroy_when_not_in_use``)."""
 
     def __init__(self, name: str, exit_code: int, timeout_s: float = TEARDOWN_TIMEOUT_S):
         self.name, self.exit_code, self.timeout_s = name, exit_code, timeout_s

@@ -25,6 +25,12 @@ before (``--no-respawn``: at the first): the others get ``--grace`` s to stop on
 are stopped. A run the protocol itself ended (exit 0 finished, 1 aborted with every node
 alive -- an intruder, a stall --, 2 a bad start, 130 a signal to a node) is not respawned.
 The restarts are added to summary.json as ``restarts``.
+
+After the run finished (a node exited 0), a node whose teardown hung is not a failure: its
+part was done before its teardown began. One that hangs on is SIGKILLed after ``--grace``;
+one that the teardown watchdog's GIL-held backstop ended (exit 1, faulthandler's tracebacks in
+its log) is named; either way the run then counts only if metrics' summary.json (where metrics
+runs here) says it is complete.
 """
 
 from __future__ import annotations
@@ -99,6 +105,10 @@ _SILENT = re.compile(r'(?:silent for more than liveness_timeout_s|disappeared) .
 RESTART_MARK = '--- run_all: restart'
 #: what Python prints when an exception ends a process (it then exits with code 1)
 TRACEBACK = 'Traceback (most recent call last)'
+#: faulthandler's first line when its timer fires (then it exits with code 1). The package's
+#: one such timer is common.TeardownWatchdog's backstop for a teardown hung with the GIL held
+#: (test_nodes_teardown.py pins that its output matches this)
+TEARDOWN_BACKSTOP = re.compile(r'^Timeout \(\d+:\d\d:\d\d(?:\.\d+)?\)!$', re.MULTILINE)
 
 
 def silent_roles(abort_line: str) -> list[str]:
@@ -135,6 +145,8 @@ class Supervisor:
         self.restarts: list[dict] = []
         self.restarts_by_role = {role: 0 for role in self.nodes}
         self.interrupted: str | None = None
+        #: roles whose teardown hung after the run finished (ended by the watchdog's backstop)
+        self.hung_teardowns: list[str] = []
 
     def say(self, text: str) -> None:
         print(f'run_all: {text}', file=self.out, flush=True)
@@ -215,14 +227,21 @@ class Supervisor:
                 return None
             time.sleep(POLL_S)
 
-    def crashed(self, role: str) -> bool:
-        """The latest process of ``role`` printed a Python traceback (this start's part of
-        its log only)."""
+    def _latest_log(self, role: str) -> str:
+        """This start's part of the log of ``role`` ('' if there is none)."""
         try:
             log = (self.output_dir / f'{role}.log').read_text(errors='replace')
         except OSError:
-            return False
-        return TRACEBACK in log.rsplit(RESTART_MARK, 1)[-1]
+            return ''
+        return log.rsplit(RESTART_MARK, 1)[-1]
+
+    def crashed(self, role: str) -> bool:
+        """The latest process of ``role`` printed a Python traceback."""
+        return TRACEBACK in self._latest_log(role)
+
+    def teardown_hung(self, role: str, code: int) -> bool:
+        """The latest process of ``role`` was ended by the teardown watchdog's backstop."""
+        return code == EXIT_ABORTED and bool(TEARDOWN_BACKSTOP.search(self._latest_log(role)))
 
     def _judge_declared_dead(self, roles: list[str]) -> tuple[list[str], str] | None:
         """The clock declared ``roles`` dead (silent, or gone from the graph). A node told
@@ -289,10 +308,18 @@ class Supervisor:
                 if self.interrupted:
                     self.stop_all()
                     return EXIT_INTERRUPTED
-                for role, code in self.poll():
+                # the finished first: a hung teardown is judged as one after the finish
+                for role, code in sorted(self.poll(), key=lambda rc: rc[1] != 0):
                     if code == 0:
                         finished = True
                         finished_at = finished_at or time.monotonic()
+                        continue
+                    if finished and self.teardown_hung(role, code):
+                        self.hung_teardowns.append(role)
+                        self.say(f'the run finished, but the teardown of {role} (rclpy / DDS) '
+                                 'hung with the GIL held and its watchdog ended it (exit code '
+                                 f'1; tracebacks in {self.output_dir / f"{role}.log"}); its '
+                                 'part of the run was done')
                         continue
                     blame = None if finished else self.culprits(role, code)
                     if blame is None:
@@ -308,7 +335,7 @@ class Supervisor:
                     break  # a new set of processes: poll them from the start
                 else:
                     if len(self.codes) == len(self.procs):
-                        return 0
+                        return self.summary_verdict() if self.hung_teardowns else 0
                     if finished_at is not None and (
                             time.monotonic() - finished_at > self.grace_s):
                         return self.reap_after_finish()
@@ -323,13 +350,21 @@ class Supervisor:
         complete one); the run counts only if metrics' summary says it is complete."""
         hung = self.alive()
         self.kill_all()
+        self.say(f'the run finished, but {", ".join(hung)} did not exit within --grace '
+                 f'{self.grace_s:g} s: killed (SIGKILL)')
+        return self.summary_verdict()
+
+    def summary_verdict(self) -> int:
+        """After a finished run with a hung teardown: 0 if metrics' summary.json says the run
+        is complete (or metrics runs on another host: it judges there), else EXIT_ABORTED."""
+        if 'metrics' not in self.nodes:
+            return 0
         try:
             summary = json.loads((self.output_dir / 'summary.json').read_text())
             complete = bool(summary.get('complete')) and not summary.get('failed')
         except (OSError, ValueError):
             complete = False
-        self.say(f'the run finished, but {", ".join(hung)} did not exit within --grace '
-                 f'{self.grace_s:g} s: killed (SIGKILL); summary.json '
+        self.say(f'summary.json '
                  f'{"is complete" if complete else "is missing or incomplete: the run fails"}')
         return 0 if complete else EXIT_ABORTED
 
