@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 import subprocess
 import sys
+import time
 
 import procs
 from rclpy.parameter import Parameter
@@ -111,28 +112,38 @@ def test_fuzzed_in_process_run_equals_the_clean_run(ros_domain_id):
 
 
 def test_fuzzer_process_against_run_all(tmp_path, ros_domain_id):
-    # 2,000 TTIs: the fuzzer creates its endpoints only once the run has started (the
-    # participants match by count), and a run of 200 TTIs once ended before they matched
-    # (CI rehearsal: fuzzed_ttis 0)
-    episodes = 100
+    # The fuzzer creates its endpoints only once the run has started (the participants match
+    # by count). So it starts first, and the run starts once it waits for /clock: a CI
+    # rehearsal's 2,000-TTI run (1.9 s) ended before the fuzzer, started beside it, heard
+    # /clock, and the fuzzer then waited forever (it now stops when the clock goes). 6,000
+    # TTIs leave its endpoints time to match on a loaded machine.
+    episodes = 300
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id))
     out = tmp_path / 'run'
-    run = procs.start(
-        ['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'), '--domain-id',
-         str(ros_domain_id), '--output-dir', str(out), '--episodes', str(episodes),
-         '--timeout', '200', '--tolerate', 'fuzzer', '--tolerate', 'fuzzer_types'] +
-        [a for o in OVERRIDES for a in ('--set', o)],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     counts_file = tmp_path / 'fuzz.json'
-    fuzzer = procs.start(
-        [sys.executable, '-m', 'uav_goal_comm.nodes.fuzzer', '--ros-args',
-         '-p', f'scenario_overrides:={OVERRIDES}', '-p', 'seed:=11',
-         '-p', 'messages_per_tti:=6', '-p', f'episodes:={episodes}', '-p', 'margin_ttis:=20',
-         '-p', f'output_file:={counts_file}'],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    fuzz_log = tmp_path / 'fuzzer.log'
+    with open(fuzz_log, 'w') as log:
+        fuzzer = procs.start(
+            [sys.executable, '-m', 'uav_goal_comm.nodes.fuzzer', '--ros-args',
+             '-p', f'scenario_overrides:={OVERRIDES}', '-p', 'seed:=11',
+             '-p', 'messages_per_tti:=6', '-p', f'episodes:={episodes}',
+             '-p', 'margin_ttis:=20', '-p', f'output_file:={counts_file}'],
+            stdout=log, stderr=subprocess.STDOUT, text=True, env=env)
+    run = None
     try:
-        stdout, stderr = run.communicate(timeout=240)
-        fuzz_out = fuzzer.communicate(timeout=60)
+        deadline = time.monotonic() + 60
+        while 'waiting for /clock' not in fuzz_log.read_text():
+            assert fuzzer.poll() is None and time.monotonic() < deadline, fuzz_log.read_text()
+            time.sleep(0.1)
+        run = procs.start(
+            ['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'), '--domain-id',
+             str(ros_domain_id), '--output-dir', str(out), '--episodes', str(episodes),
+             '--timeout', '200', '--tolerate', 'fuzzer', '--tolerate', 'fuzzer_types'] +
+            [a for o in OVERRIDES for a in ('--set', o)],
+            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        stdout, stderr = procs.finish(run, 240, 'run_all.sh')
+        procs.finish(fuzzer, 60, 'the fuzzer')
+        fuzz_out = fuzz_log.read_text()
     finally:
         procs.cleanup(run, fuzzer)
     assert run.returncode == 0, stdout + stderr
@@ -165,3 +176,38 @@ def test_fuzzer_process_against_run_all(tmp_path, ros_domain_id):
     print(f'multi-process fuzz: {counts["total_sent"]} messages over {counts["fuzzed_ttis"]} '
           f'TTIs, {expected} deliveries, {caused} rejected in the summary, 0 accepted, results '
           'equal')
+
+
+def test_a_fuzzer_that_never_heard_the_clock_stops_when_the_clock_goes(ros_domain_id):
+    """A run can end before a fuzzer started beside it hears /clock (a CI rehearsal: 2,000
+    TTIs in 1.9 s); the fuzzer then stops when sim_clock leaves the graph, fuzzed 0 TTIs."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from uav_goal_comm.nodes import messages
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_domain_id)
+    try:
+        fuzzer = FuzzerNode(context=context, parameter_overrides=[
+            Parameter('scenario_overrides', value=OVERRIDES)])
+        clock = rclpy.create_node('sim_clock', context=context)  # only its sim/status writer
+        clock.create_publisher(DiagnosticArray, protocol.TOPICS['status'].name,
+                               messages.LOCKSTEP_QOS)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(fuzzer)
+        deadline = time.monotonic() + 20
+        while not fuzzer._clock_seen and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        assert fuzzer._clock_seen and not fuzzer.finished.done()
+        clock.destroy_node()
+        deadline = time.monotonic() + 20
+        while not fuzzer.finished.done() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        assert fuzzer.finished.done() and fuzzer.exit_code == 0
+        assert 'before this node heard /clock' in fuzzer.reason and fuzzer.fuzzed_ttis == 0
+        executor.shutdown()
+        fuzzer.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

@@ -143,7 +143,10 @@ class FuzzerNode(SimNode):
         self._clock_sub = self.create_subscription(Clock, protocol.TOPICS['clock'].name,
                                                    self._on_clock, messages.CLOCK_QOS,
                                                    raw=True)
+        self._clock_seen = False  # the clock's sim/status publisher was in the graph
         self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog, clock=steady_clock())
+        self.get_logger().info(f'waiting for {protocol.TOPICS["clock"].name}: the fuzz '
+                               'starts with the run')
 
     def _on_clock(self, raw: bytes) -> None:
         if self._own[raw]:
@@ -181,11 +184,19 @@ class FuzzerNode(SimNode):
         self.get_logger().info('the run is going: fuzzing every input topic')
 
     def _on_watchdog(self) -> None:
+        statuses = self.count_publishers(protocol.TOPICS['status'].name)
         # the clock gone (killed, or the run ended unseen): stop as well
-        if self.running and self.pubs and \
-                self.count_publishers(protocol.TOPICS['status'].name) <= 1:
+        if self.running and self.pubs and statuses <= 1:
             self.running = False
             self.finish(0, 'sim_clock disappeared; stopping')
+        # not armed yet (no sim/status publisher of its own): a run that ended before this
+        # node heard /clock (a short run, a slow start) must not leave it waiting forever
+        if not self.pubs and not self.finished.done():
+            if statuses:
+                self._clock_seen = True
+            elif self._clock_seen:
+                self.finish(0, 'sim_clock disappeared before this node heard /clock: the run '
+                            'ended unfuzzed (fuzzed 0 TTIs)')
 
     # observing the legitimate traffic ------------------------------------------------
 
