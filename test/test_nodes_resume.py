@@ -142,27 +142,32 @@ def test_a_node_that_does_not_exit_after_the_run_finished_is_killed(tmp_path, su
     assert 'metrics did not exit within --grace 0.5 s: killed' in out.getvalue()
 
 
-@pytest.mark.parametrize('ending, summary, code', [
-    ('gil', {'complete': True, 'failed': False}, 0),   # the watchdog's backstop: named, counts
-    ('gil', {'complete': False, 'failed': True}, 1),   # ... but only with a complete summary
-    ('exit1', {'complete': True, 'failed': False}, 1),  # exit 1 without the backstop: a failure
+@pytest.mark.parametrize('ending, finished, summary, code', [
+    # the watchdog's backstop after the node logged its finish: named, and the run counts
+    ('gil', True, {'complete': True, 'failed': False}, 0),
+    ('gil', True, {'complete': False, 'failed': True}, 1),   # ... only with a complete summary
+    ('gil', False, {'complete': True, 'failed': False}, 1),  # no finish logged: a failure
+    ('exit1', True, {'complete': True, 'failed': False}, 1),  # exit 1 without the backstop
 ])
-def test_a_teardown_hung_with_the_gil_after_the_run_finished_is_named_not_failed(
-        tmp_path, ending, summary, code):
+def test_a_teardown_hung_with_the_gil_after_the_node_finished_is_named_not_failed(
+        tmp_path, ending, finished, summary, code):
     """Seen in CI: after a finished run, uav's teardown hung inside rclpy's destroy_node
-    with the GIL held; TeardownWatchdog's faulthandler backstop ended it with code 1."""
+    with the GIL held; TeardownWatchdog's faulthandler backstop ended it with code 1. The
+    node is alone under this supervisor: no other node's exit 0 is needed to judge it (on a
+    host of a two-host run it may be the only one)."""
     (tmp_path / 'summary.json').write_text(json.dumps(summary))
-    script = {'gil': ('import re\nfrom uav_goal_comm.nodes.common import TeardownWatchdog\n'
-                      'with TeardownWatchdog("metrics", 0, timeout_s=0.2):\n'
-                      "    re.match(r'(a+)+$', 'a' * 64 + 'b')\n"),
-              'exit1': 'import sys, time; time.sleep(0.5); sys.exit(1)'}[ending]
+    line = "print('[INFO] [1.0] [metrics]: run finished: 40', flush=True)\n" if finished else ''
+    script = line + {
+        'gil': ('import re\nfrom uav_goal_comm.nodes.common import TeardownWatchdog\n'
+                'with TeardownWatchdog("metrics", 0, timeout_s=0.2):\n'
+                "    re.match(r'(a+)+$', 'a' * 64 + 'b')\n"),
+        'exit1': 'import sys, time; time.sleep(0.5); sys.exit(1)'}[ending]
     out = io.StringIO()
-    sup = supervisor.Supervisor(tmp_path, tmp_path, ['sim_clock', 'metrics'], [], grace_s=60,
-                                out=out)
+    sup = supervisor.Supervisor(tmp_path, tmp_path, ['metrics'], [], grace_s=60, out=out)
     log = open(tmp_path / 'metrics.log', 'w')
 
     def start_all(resume):
-        sup.procs.update(sim_clock=_child((0, 0.1)), metrics=subprocess.Popen(
+        sup.procs.update(metrics=subprocess.Popen(
             [sys.executable, '-c', script], stdout=log, stderr=subprocess.STDOUT))
     sup.start_all = start_all
     try:
@@ -174,4 +179,18 @@ def test_a_teardown_hung_with_the_gil_after_the_run_finished_is_named_not_failed
             proc.wait()
     assert sup.procs['metrics'].returncode == 1
     named = 'the teardown of metrics (rclpy / DDS) hung with the GIL held' in out.getvalue()
-    assert named == (ending == 'gil'), out.getvalue()
+    assert named == (ending == 'gil' and finished), out.getvalue()
+
+
+def test_the_supervisors_finished_line_is_what_the_nodes_log():
+    # common.Participant's and sim_clock's own words at a finished run's end
+    import inspect
+
+    from uav_goal_comm.nodes import common
+    from uav_goal_comm.nodes import sim_clock
+    assert "'run finished: " in inspect.getsource(common.Participant)
+    assert supervisor.FINISHED_LINE.search('[INFO] [1.0] [uav]: run finished: 1200')
+    assert "f'finished {self.total_ttis} TTIs in '" in inspect.getsource(sim_clock.SimClockNode)
+    assert supervisor.FINISHED_LINE.search(
+        '[INFO] [1.0] [sim_clock]: finished 2000 TTIs in 1.922 s wall time')
+    assert not supervisor.FINISHED_LINE.search('[ERROR] [1.0] [uav]: aborted: run stalled')

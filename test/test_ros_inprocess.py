@@ -219,7 +219,7 @@ def test_a_recorder_in_the_graph_announces_its_matches_and_the_run_starts(ros_do
                          timeout_s=120.0, before_spin=add_recorder)
     made[0].close()
     assert set(run.exit_codes.values()) == {0}
-    assert run.nodes['sim_clock'].recorders == {'/recorder'}
+    assert set(run.nodes['sim_clock'].recorders) == {'/recorder'}
     assert made[0].matched
     assert len(run.records) == 2 * 20
 

@@ -1,5 +1,7 @@
-"""The process main of an observer node (recorder, viz): off the lock-step path, nobody
-waits for it, it stops on SIGINT / SIGTERM at once and cleanly.
+"""The process main of an observer node (recorder, viz): off the lock-step path (nobody
+waits for its messages; the start waits for its subscriptions: ``extra_subscribers``,
+``viz_subscribers``, the recorder's sim/recorder), it stops on SIGINT / SIGTERM at once and
+cleanly.
 
 rclpy's own signal handlers are off: with them a SIGTERM at a busy moment could interrupt a
 callback and leave a bag unclosed. Participants have their own, stricter main

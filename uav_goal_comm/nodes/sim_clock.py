@@ -92,7 +92,7 @@ class SimClockNode(SimNode):
         self._unsettled_since: float | None = None  # an endpoint's node name is not known yet
         #: the recorders that announced they matched every publisher (protocol.RECORDER_READY):
         #: the run starts after extra_subscribers of them
-        self.recorders: set[str] = set()
+        self.recorders: dict[str, float] = {}  # node name -> when last heard, wall s
         if self.extra_subscribers:
             self.create_subscription(Header, protocol.RECORDER_READY.name, self._on_recorder,
                                      messages.OBSERVER_QOS)
@@ -156,7 +156,13 @@ class SimClockNode(SimNode):
 
     def _on_recorder(self, msg: Header) -> None:
         if not self.started and msg.frame_id:
-            self.recorders.add(msg.frame_id)
+            self.recorders[msg.frame_id] = time.monotonic()
+
+    def recorders_matched(self, now: float) -> list[str]:
+        """The recorders whose announcement still holds (heard within four periods, 1 s: one
+        that stops announcing has lost a publisher's match; a slow one only delays the start)."""
+        fresh_s = 4 * protocol.RECORDER_ANNOUNCE_PERIOD_S + WATCHDOG_PERIOD_S
+        return sorted(name for name, heard in self.recorders.items() if now - heard <= fresh_s)
 
     def _start(self) -> None:
         # before the run's clocks start: a node's first log line costs rclpy ~20 ms of CPU
@@ -332,8 +338,9 @@ class SimClockNode(SimNode):
             unheard = [r for r in protocol.PARTICIPANTS if r not in self.ready]
             waiting = {r: i.waiting for r, i in self.ready.items() if i.waiting}
             unmatched = self.unmatched()
-            recorders = len(self.recorders) >= self.extra_subscribers
-            if not unheard and not waiting and not unmatched and recorders:
+            recorders = self.recorders_matched(now)
+            if not unheard and not waiting and not unmatched and \
+                    len(recorders) >= self.extra_subscribers:
                 found = self._check_intruders(now)
                 if found:
                     self.abort(f'refusing to start: publishers the handshake did not announce '
@@ -346,8 +353,8 @@ class SimClockNode(SimNode):
                            f'never heard from {unheard or "none"}; participants waiting for '
                            f'matches: {waiting or "none"}; clock endpoints unmatched: '
                            f'{unmatched or "none"}; recorders matched: '
-                           f'{len(self.recorders)}/{self.extra_subscribers} '
-                           f'({sorted(self.recorders) or "none"}; see recorder.log)')
+                           f'{len(recorders)}/{self.extra_subscribers} '
+                           f'({recorders or "none"}; see recorder.log)')
             return
         if now - self._pulse_s >= HEARTBEAT_PERIOD_S:  # the participants' sign of life
             self._pulse_s = now

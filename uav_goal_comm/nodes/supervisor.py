@@ -26,11 +26,12 @@ are stopped. A run the protocol itself ended (exit 0 finished, 1 aborted with ev
 alive -- an intruder, a stall --, 2 a bad start, 130 a signal to a node) is not respawned.
 The restarts are added to summary.json as ``restarts``.
 
-After the run finished (a node exited 0), a node whose teardown hung is not a failure: its
-part was done before its teardown began. One that hangs on is SIGKILLed after ``--grace``;
-one that the teardown watchdog's GIL-held backstop ended (exit 1, faulthandler's tracebacks in
-its log) is named; either way the run then counts only if metrics' summary.json (where metrics
-runs here) says it is complete.
+A node whose teardown hung after it finished the run is not a failure: its part was done
+before its teardown began. One that hangs on after another node exited 0 is SIGKILLed after
+``--grace``; one that logged its finish and that the teardown watchdog's GIL-held backstop
+then ended (exit 1, faulthandler's tracebacks in its log) is named. Either way the run then
+counts only if metrics' summary.json says it is complete (where metrics runs on another host,
+that host judges).
 """
 
 from __future__ import annotations
@@ -109,6 +110,9 @@ TRACEBACK = 'Traceback (most recent call last)'
 #: one such timer is common.TeardownWatchdog's backstop for a teardown hung with the GIL held
 #: (test_nodes_teardown.py pins that its output matches this)
 TEARDOWN_BACKSTOP = re.compile(r'^Timeout \(\d+:\d\d:\d\d(?:\.\d+)?\)!$', re.MULTILINE)
+#: the line a node logs when it ends its part of a finished run, with exit code 0 (a
+#: participant: 'run finished: N', common.Participant; the clock: 'finished N TTIs in ...')
+FINISHED_LINE = re.compile(r'\]: (?:run finished: \d+|finished \d+ TTIs in )')
 
 
 def silent_roles(abort_line: str) -> list[str]:
@@ -240,8 +244,11 @@ class Supervisor:
         return TRACEBACK in self._latest_log(role)
 
     def teardown_hung(self, role: str, code: int) -> bool:
-        """The latest process of ``role`` was ended by the teardown watchdog's backstop."""
-        return code == EXIT_ABORTED and bool(TEARDOWN_BACKSTOP.search(self._latest_log(role)))
+        """The latest process of ``role`` finished the run (its FINISHED_LINE: it was to exit
+        0) and was then ended by the teardown watchdog's backstop."""
+        log = self._latest_log(role)
+        return (code == EXIT_ABORTED and bool(TEARDOWN_BACKSTOP.search(log)) and
+                bool(FINISHED_LINE.search(log)))
 
     def _judge_declared_dead(self, roles: list[str]) -> tuple[list[str], str] | None:
         """The clock declared ``roles`` dead (silent, or gone from the graph). A node told
@@ -308,13 +315,14 @@ class Supervisor:
                 if self.interrupted:
                     self.stop_all()
                     return EXIT_INTERRUPTED
-                # the finished first: a hung teardown is judged as one after the finish
-                for role, code in sorted(self.poll(), key=lambda rc: rc[1] != 0):
+                for role, code in self.poll():
                     if code == 0:
                         finished = True
                         finished_at = finished_at or time.monotonic()
                         continue
-                    if finished and self.teardown_hung(role, code):
+                    if self.teardown_hung(role, code):  # as good as 0, then judged
+                        finished = True
+                        finished_at = finished_at or time.monotonic()
                         self.hung_teardowns.append(role)
                         self.say(f'the run finished, but the teardown of {role} (rclpy / DDS) '
                                  'hung with the GIL held and its watchdog ended it (exit code '
