@@ -129,11 +129,6 @@ RECORDER_READY = Topic('sim/recorder', 'std_msgs/msg/Header', ('recorder',), (CL
 RECORDER_ANNOUNCE_PERIOD_S = 0.25
 
 
-def publishers_expected(key: str) -> int:
-    """How many publishers the protocol puts on topic ``key`` (one node per role)."""
-    return len(TOPICS[key].publishers)
-
-
 #: the topics whose publishers the clock checks against the handshake (every lock-step and
 #: control topic; not the observer topics diagnostics and metrics/episode)
 GUARDED_TOPICS = tuple(k for k in TOPICS if k not in ('diagnostics', 'metrics_episode'))

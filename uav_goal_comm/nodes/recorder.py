@@ -83,7 +83,7 @@ class Recorder(Node):
             raise BagError('parameter bag_dir is empty: where should the bag go?')
         topics = {t.name: t.type_name for t in protocol.TOPICS.values()}
         #: topic name -> publishers to match before announcing (extra topics: none waited for)
-        wanted = {t.name: protocol.publishers_expected(k) for k, t in protocol.TOPICS.items()}
+        wanted = {t.name: len(t.publishers) for t in protocol.TOPICS.values()}
         for item in extra:
             if item:
                 name, _, type_name = item.partition(':')
@@ -118,8 +118,8 @@ class Recorder(Node):
     def unmatched(self) -> list[str]:
         """The subscriptions that have matched fewer publishers than the protocol puts there
         (matched on this reader's side: what a publisher's count cannot tell)."""
-        return [f'{topic}: {sub.get_publisher_count()}/{want} publishers'
-                for sub, topic, want in self._matching if sub.get_publisher_count() < want]
+        counts = [(topic, sub.get_publisher_count(), want) for sub, topic, want in self._matching]
+        return [f'{topic}: {got}/{want} publishers' for topic, got, want in counts if got < want]
 
     def _announce(self) -> None:
         if self.run_over:  # nothing more to start

@@ -316,18 +316,16 @@ class Supervisor:
                     self.stop_all()
                     return EXIT_INTERRUPTED
                 for role, code in self.poll():
-                    if code == 0:
+                    if code == 0 or self.teardown_hung(role, code):  # hung: judged at the end
+                        if code:
+                            self.hung_teardowns.append(role)
+                            self.say(f'the run finished, but the teardown of {role} (rclpy / '
+                                     'DDS) hung with the GIL held and its watchdog ended it '
+                                     f'(exit code 1; tracebacks in '
+                                     f'{self.output_dir / f"{role}.log"}); its part of the run '
+                                     'was done')
                         finished = True
                         finished_at = finished_at or time.monotonic()
-                        continue
-                    if self.teardown_hung(role, code):  # as good as 0, then judged
-                        finished = True
-                        finished_at = finished_at or time.monotonic()
-                        self.hung_teardowns.append(role)
-                        self.say(f'the run finished, but the teardown of {role} (rclpy / DDS) '
-                                 'hung with the GIL held and its watchdog ended it (exit code '
-                                 f'1; tracebacks in {self.output_dir / f"{role}.log"}); its '
-                                 'part of the run was done')
                         continue
                     blame = None if finished else self.culprits(role, code)
                     if blame is None:
