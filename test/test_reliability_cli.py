@@ -120,8 +120,12 @@ def _logs(out):
 
 def test_a_pose_published_before_the_start_changes_nothing(tmp_path, ros_domain_id):
     env = _env(ros_domain_id)
-    # a default PoseStamped() (stamp 0), as soon as bs_agent and channel subscribe
-    pub = _pub_once(env, 'early_pose', '/uav/pose', 'geometry_msgs/msg/PoseStamped', '{}', 2)
+    # a default PoseStamped() (stamp 0), as soon as bs_agent and channel subscribe: five
+    # times, 0.5 s apart. The CLI's count of readers is its writer's side of the match only,
+    # and a CI rehearsal's single --once pose reached neither reader (0 rejected)
+    pub = _ros2(env, 'topic', 'pub', '--times', '5', '--rate', '2', '-w', '2',
+                '--max-wait-time-secs', '120', '--keep-alive', str(KEEP_ALIVE_S),
+                '-n', 'early_pose', '/uav/pose', 'geometry_msgs/msg/PoseStamped', '{}')
     try:
         # its publisher exists (it says so once it waits) before the nodes do
         deadline = time.monotonic() + 120
