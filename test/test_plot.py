@@ -42,3 +42,22 @@ def test_plot_names_what_is_wrong(tmp_path, capsys):
     (tmp_path / 'ttis.jsonl').write_text(json.dumps(good) + '\n')
     assert main(['plot', str(tmp_path), '--episodes', '5']) == 2
     assert 'none of the episodes [5]' in capsys.readouterr().err
+
+
+def test_plot_imports_neither_torch_nor_the_other_sub_commands(tmp_path):
+    """run_all.sh plots every run: `uav-goal-comm plot` imports its own module only (the
+    whole command line imported torch, Ray's sweeps and every study: ~2 CPU s a run)."""
+    import subprocess
+    import sys
+    out = tmp_path / 'plots'
+    assert main(['evaluate', '--episodes', '1', '--plot', str(out), '--plot-episodes', '1',
+                 '--set', 'timing.episode_ttis=10']) == 0
+    probe = subprocess.run([sys.executable, '-c', f'''
+import sys
+from uav_goal_comm.cli import main, SUBCOMMANDS
+assert main(['plot', {str(out)!r}, '--quiet']) == 0
+others = [m for name, (m, _) in SUBCOMMANDS.items() if name != 'plot' and m in sys.modules]
+print(sorted(others), 'torch' in sys.modules)
+'''], capture_output=True, text=True, timeout=300)
+    assert probe.returncode == 0, probe.stderr
+    assert probe.stdout.split('\n')[0] == '[] False', probe.stdout

@@ -62,22 +62,39 @@ SUBCOMMANDS = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line; with ``only`` (a sub-command's name), every sub-command is
+    listed with its help line but only that one's module is imported and given its
+    arguments: a run of one sub-command does not import the others (torch, matplotlib,
+    Ray: ~3 CPU s that `uav-goal-comm plot`, run after every run_all.sh, used to pay)."""
     parser = argparse.ArgumentParser(prog='uav-goal-comm',
                                      description=__doc__.splitlines()[0].replace('``', ''))
     sub = parser.add_subparsers(dest='command', metavar='COMMAND', required=True)
     for name, (module_name, help_text) in SUBCOMMANDS.items():
-        module = importlib.import_module(module_name)
         # argparse %-formats help strings (not descriptions): a literal '%' must be doubled
         p = sub.add_parser(name, help=help_text.replace('%', '%%'), description=help_text)
+        if only is not None and name != only:
+            continue
+        module = importlib.import_module(module_name)
         module.add_arguments(p)
         # cli_parser: for a sub-command that documents the others (reference)
         p.set_defaults(_run=module.run, cli_parser=parser)
     return parser
 
 
+#: sub-commands that read the whole command line (the others' options), not only their own
+NEEDS_EVERY_SUBCOMMAND = ('reference',)
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # the sub-command is the first argument (the top level has no options but -h): build
+    # only its parser; anything else (no command, -h, a typo) gets the whole one, whose
+    # usage, listing and error messages are the same
+    only = argv[0] if argv and argv[0] in SUBCOMMANDS else None
+    if only in NEEDS_EVERY_SUBCOMMAND:
+        only = None
+    args = build_parser(only).parse_args(argv)
     try:
         return int(args._run(args) or 0)
     except ScenarioError as exc:
