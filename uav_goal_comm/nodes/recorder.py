@@ -145,6 +145,9 @@ class Recorder(Node):
         #: (namespace, node) of the publishers on the guarded topics when the run started
         self._run_writers: set[tuple[str, str]] = set()
         self._status_publication = 0  # the number of the clock's last status believed
+        #: the graph lost publishers (a restart, the run's end) since the last status
+        #: believed: only then can a 'running' numbered 1 be a new (resumed) clock's
+        self._graph_broke = False
         self._run_ttis: str | None = None  # the TTIs its 'running' announced
         self.create_timer(0.1, self._check_done, clock=steady_clock())
         self._matching = []  # (subscription, resolved name, publishers wanted)
@@ -202,6 +205,7 @@ class Recorder(Node):
             if self.matched:
                 self.get_logger().info('fewer publishers than the protocol names (the run '
                                        f'ended, or nodes restart): {", ".join(missing)}')
+                self._graph_broke = True
             else:
                 self.get_logger().info(f'waiting for publishers: {", ".join(missing)}',
                                        throttle_duration_sec=5.0)
@@ -267,10 +271,25 @@ class Recorder(Node):
                                       throttle_duration_sec=1.0)
             return None
         if publication is not None:
-            if text == 'running' and publication == 1:  # a (new, resumed) clock's first
+            # The clock sends one 'running' per graph, its writer's first publication. So a
+            # 'running' numbered 1 is a new (resumed) clock's only after the graph broke
+            # (the supervisor restarts every node) or an 'aborted'; any other 'running'
+            # comes from another writer: a copy (a fuzzer's replay of the clock's, or a
+            # 'running' of its own numbered as the clock's next) once reset or advanced the
+            # count, the clock's own 'finished' was then refused and the bag stayed open
+            # until run_all.sh stopped the recorder.
+            if text == 'running' and publication == 1 and (self._graph_broke or self._aborted):
                 self._status_publication = 0
             late = self._status_publication == 0 and \
                 len(self._publishers_of(self._status_topic)) == 1
+            if text == 'running' and self._status_publication > 0:
+                self.get_logger().warning(
+                    f'recorded, not believed: a second status {text!r} on '
+                    f'{self._status_topic} (publication {publication} of its writer) while '
+                    f"the clock's run goes on; publishers there now: "
+                    f'{sorted(self._publishers_of(self._status_topic))}',
+                    throttle_duration_sec=1.0)
+                return None
             # (late: a recorder that joined after the clock's first statuses -- no
             # extra_subscribers for it -- believes the one writer sim/status has)
             if publication != self._status_publication + 1 and not late:
@@ -282,6 +301,7 @@ class Recorder(Node):
                     throttle_duration_sec=1.0)
                 return None
             self._status_publication = publication
+            self._graph_broke = False
         if text == 'running':
             self._run_ttis = values['ttis']
         return text
