@@ -9,6 +9,10 @@ import subprocess
 import sys
 import time
 
+from held_runs import HELD_LINE
+from held_runs import held_params
+from held_runs import release
+from held_runs import wait_for_text
 import procs
 import pytest
 from rclpy.parameter import Parameter
@@ -21,9 +25,14 @@ from uav_goal_comm.graph.reference import reference_records
 from uav_goal_comm.nodes.inprocess import run_in_process
 from uav_goal_comm.testing.fuzzer import FuzzerNode
 from uav_goal_comm.testing.fuzzer import INPUT_TOPICS
+from uav_goal_comm.testing.fuzzer import MATCHED_LINE
 
 ROOT = Path(__file__).resolve().parents[1]
 OVERRIDES = ['timing.episode_ttis=20']
+#: the multi-process run is held before this TTI until the fuzzer has matched every reader
+HOLD_AT_TTI = 20
+#: the fuzzer stops this many TTIs before the end (what it sent is consumed by then)
+MARGIN_TTIS = 20
 #: topics whose accepted count is the same in every run of a seed; on sim/ready (the
 #: participants' heartbeats), /clock (the clock's) and diagnostics (ledgers sent at the last
 #: TTI and at the end) it depends on the wall time taken
@@ -114,19 +123,16 @@ def test_fuzzed_in_process_run_equals_the_clean_run(ros_domain_id):
 
 
 @pytest.mark.graph
-@pytest.mark.xfail(strict=False, reason=(
-    'open (issues 17/19): since the typed messages and the ledger guards landed, the fuzzed '
-    'six-process graph freezes for > liveness_timeout_s (3 s) about TTI 1720 (all '
-    'participants and the clock declare each other silent), the supervisor respawns it, the '
-    "resumed clock's ledger starts at 0 and the fuzz on sim/ready is not in the summary "
-    "(('ready', 0, 353)); records stay equal to the core env. Seen alone on a quiet machine."))
 def test_fuzzer_process_against_run_all(tmp_path, ros_domain_id):
+    """The fuzzer in a process of its own against run_all.sh's six: the run is held (before
+    HOLD_AT_TTI) until the fuzzer's writers have matched every reader of every input topic
+    (its own log line: an event), then goes on fuzzed to its end. From the release on the
+    fuzz skips nothing as unmatched, so 20 episodes fuzz ~360 TTIs. (It was a 6,000-TTI run
+    so that the endpoints would match inside it: 190 s and 120 CPU s; and its wait for the
+    fuzzer's log line had gone stale, so that it failed in every run, xfail hiding that.)"""
     # The fuzzer creates its endpoints only once the run has started (the participants match
-    # by count). So it starts first, and the run starts once it waits for /clock: a CI
-    # rehearsal's 2,000-TTI run (1.9 s) ended before the fuzzer, started beside it, heard
-    # /clock, and the fuzzer then waited forever (it now stops when the clock goes). 6,000
-    # TTIs leave its endpoints time to match on a loaded machine.
-    episodes = 300
+    # by count). So it starts first, and the run starts once it waits for /clock.
+    episodes = 20
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id))
     out = tmp_path / 'run'
     counts_file = tmp_path / 'fuzz.json'
@@ -136,20 +142,25 @@ def test_fuzzer_process_against_run_all(tmp_path, ros_domain_id):
             [sys.executable, '-m', 'uav_goal_comm.testing.fuzzer', '--ros-args',
              '-p', f'scenario_overrides:={OVERRIDES}', '-p', 'seed:=11',
              '-p', 'messages_per_tti:=6', '-p', f'episodes:={episodes}',
-             '-p', 'margin_ttis:=20', '-p', f'output_file:={counts_file}'],
+             '-p', f'margin_ttis:={MARGIN_TTIS}', '-p', f'output_file:={counts_file}'],
             stdout=log, stderr=subprocess.STDOUT, text=True, env=env)
     run = None
     try:
-        deadline = time.monotonic() + 60
-        while 'waiting for /clock' not in fuzz_log.read_text():
-            assert fuzzer.poll() is None and time.monotonic() < deadline, fuzz_log.read_text()
-            time.sleep(0.1)
+        # the fuzzer's own line (FuzzerNode: 'waiting for <clock topic>: the fuzz starts
+        # with the run')
+        waiting = f'waiting for {protocol.TOPICS["clock"].name}: the fuzz starts'
+        assert wait_for_text(fuzz_log, waiting, fuzzer, timeout_s=60), fuzz_log.read_text()
+        out.mkdir()
         run = procs.start(
             ['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'), '--domain-id',
              str(ros_domain_id), '--output-dir', str(out), '--episodes', str(episodes),
-             '--timeout', '200', '--tolerate', 'fuzzer', '--tolerate', 'fuzzer_types'] +
+             '--timeout', '200', '--tolerate', 'fuzzer', '--tolerate', 'fuzzer_types',
+             '--no-plot', '--params', str(held_params(out, HOLD_AT_TTI))] +
             [a for o in OVERRIDES for a in ('--set', o)],
             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        assert wait_for_text(out / 'sim_clock.log', HELD_LINE, run), procs.finish(run, 60)
+        assert wait_for_text(fuzz_log, MATCHED_LINE, fuzzer), fuzz_log.read_text()
+        release(ros_domain_id)
         stdout, stderr = procs.finish(run, 240, 'run_all.sh')
         procs.finish(fuzzer, 60, 'the fuzzer')
         fuzz_out = fuzz_log.read_text()
@@ -162,12 +173,20 @@ def test_fuzzer_process_against_run_all(tmp_path, ros_domain_id):
     assert first_difference(records, reference_records(
         scenario, PController(scenario), episodes)) is None
     counts = json.loads(counts_file.read_text())
-    assert counts['fuzzed_ttis'] > 0 and counts['type_confusion_matched'] == 0
+    # every TTI from the hold to the margin before the end was fuzzed (and those before
+    # the hold that the fuzzer saw opened)
+    ttis = episodes * scenario.timing.episode_ttis
+    assert counts['fuzzed_ttis'] >= ttis - HOLD_AT_TTI - MARGIN_TTIS, counts
+    assert counts['type_confusion_matched'] == 0
+    assert all(_delivered(counts)[key] > 0 for key in INPUT_TOPICS), counts
+    # the recorder believed the clock's 'finished' (not a fuzzed or replayed status) and
+    # closed the bag on it
+    recorder_log = (out / 'recorder.log').read_text()
+    assert "the run is over ('finished' on sim/status)" in recorder_log, recorder_log[-3000:]
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['complete'] and not summary['failed'] and summary['messages_lost'] == 0
     # a clean run's counts, derived: one accepted message per TTI and subscriber (sim/done:
     # one per participant and run; sim/status: 'running' and 'finished'), nothing rejected
-    ttis = episodes * scenario.timing.episode_ttis
     clean = {role: {'received': {key: {'accepted': ttis, 'rejected': 0}
                                  for key in ledger['received']}}
              for role, ledger in summary['accounting'].items()}

@@ -88,6 +88,10 @@ REPLAYED = tuple(k for k in INPUT_TOPICS if k not in ('ready', 'diagnostics'))
 KINDS = ('malformed', 'stamp', 'replay', 'duplicate', 'type_confusion', 'clock')
 #: legitimate messages kept per topic for replays (the most recent ones)
 REPLAY_MEMORY = 64
+#: logged once every input topic's writer has matched all the graph's readers of it (a test
+#: holding the run waits for it before it lets the run go on: from then on, nothing the fuzz
+#: sends is skipped as unmatched)
+MATCHED_LINE = 'every input topic matched all its readers'
 
 
 class FuzzerNode(SimNode):
@@ -150,6 +154,7 @@ class FuzzerNode(SimNode):
                                                    self._on_clock, messages.CLOCK_QOS,
                                                    raw=True)
         self._clock_seen = False  # the clock's sim/status publisher was in the graph
+        self._all_matched = False  # MATCHED_LINE logged
         self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog, clock=steady_clock())
         self.get_logger().info(f'waiting for {protocol.TOPICS["clock"].name}: the fuzz '
                                'starts with the run')
@@ -190,6 +195,10 @@ class FuzzerNode(SimNode):
         self.get_logger().info('the run is going: fuzzing every input topic')
 
     def _on_watchdog(self) -> None:
+        if self.pubs and not self._all_matched and all(
+                self._matched(key) for key in self.pubs):
+            self._all_matched = True
+            self.get_logger().info(f'{MATCHED_LINE} ({len(self.pubs)} topics)')
         statuses = self.count_publishers(protocol.TOPICS['status'].name)
         # the clock gone (killed, or the run ended unseen): stop as well
         if self.running and self.pubs and statuses <= 1:
@@ -258,12 +267,17 @@ class FuzzerNode(SimNode):
         raw = serialize_message(msg)
         self._publish_raw(key, raw, kind)
 
+    def _matched(self, key: str) -> bool:
+        """Whether the writer of ``key`` has matched every reader of it in the graph."""
+        own_readers = 1 if key in REPLAYED else 0  # this node's observer counts as well
+        return (self.pubs[key].get_subscription_count() >=
+                len(protocol.TOPICS[key].subscribers) + own_readers)
+
     def _publish_raw(self, key: str, raw: bytes, kind: str) -> None:
         pub = self.pubs[key]
         # count only what reaches every receiver: a writer drops what it sends before its
         # readers have matched
-        own_readers = 1 if key in REPLAYED else 0  # this node's observer counts as well
-        if pub.get_subscription_count() < len(protocol.TOPICS[key].subscribers) + own_readers:
+        if not self._matched(key):
             self.unmatched_skipped += 1
             return
         self._own[raw] += 1
