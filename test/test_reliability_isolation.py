@@ -34,7 +34,7 @@ def _start(out, domain_id, seed, namespace, episodes):
     out.mkdir(parents=True, exist_ok=True)
     cmd = ['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'), '--domain-id', str(domain_id),
            '--output-dir', str(out), '--episodes', str(episodes), '--seed', str(seed),
-           '--params', str(held_params(out, HOLD_AT_TTI))]
+           '--params', str(held_params(out, HOLD_AT_TTI)), '--no-plot']
     for o in OVERRIDES:
         cmd += ['--set', o]
     if namespace:
