@@ -7,6 +7,7 @@ import time
 from geometry_msgs.msg import PoseStamped
 import pytest
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from uav_goal_comm_interfaces.msg import RunStatus
 
 from uav_goal_comm.core.config import load_scenario
@@ -25,12 +26,16 @@ OVERRIDES = ['timing.episode_ttis=20']
 LONG_EPISODES = 10 ** 4
 #: the run a tolerated forger must not stop
 EPISODES = 20
+#: the forged-'aborted' run waits before this TTI until every reader counted the forgery
+HOLD_AT_TTI = 40
 
 
-def _run(domain_id, clock=None, episodes=LONG_EPISODES, liveness_timeout_s=3.0, **kwargs):
+def _run(domain_id, clock=None, episodes=LONG_EPISODES, liveness_timeout_s=3.0, target=None,
+         **kwargs):
     return run_in_process({'scenario_overrides': OVERRIDES, 'start_timeout_s': 30.0,
                            'liveness_timeout_s': liveness_timeout_s},
-                          {'sim_clock': {'episodes': episodes} | (clock or {})},
+                          {'sim_clock': {'episodes': episodes} | (clock or {}),
+                           'target': target or {}},
                           domain_id=domain_id, timeout_s=120.0, **kwargs)
 
 
@@ -242,7 +247,11 @@ def test_a_well_stamped_message_from_an_unannounced_writer_is_rejected(ros_domai
 
 
 def test_a_forged_aborted_does_not_stop_the_run_and_the_clock_names_it(ros_domain_id):
-    forgers = []
+    """The run is held before TTI HOLD_AT_TTI (the target's hold_at_tti) until the clock and
+    every participant counted the forged 'aborted' as rejected (their own ledgers: the
+    delivery, not the writer's matched count), then released to its end."""
+    forgers, released = [], []
+    readers = protocol.PARTICIPANTS + (protocol.CLOCK,)
 
     def on_spin(nodes, executor):
         if not forgers and len(nodes['metrics'].records) >= 10:
@@ -253,16 +262,20 @@ def test_a_forged_aborted_does_not_stop_the_run_and_the_clock_names_it(ros_domai
             forgers[0].pub.publish(messages.run_status(
                 nodes['uav'].tti_clock.stamp_ns(0), RunStatus.ABORTED, 'forged'))
             forgers[0].sent += 1
+        elif forgers and forgers[0].sent and not released and all(
+                nodes[role].accounting['status'].get('rejected', 0) >= 1 for role in readers):
+            released.append(nodes['target'].set_parameters(
+                [Parameter('hold_at_tti', value=-1)])[0].successful)
 
     try:
-        run = _run(ros_domain_id, {'tolerated_publishers': ['forger']}, EPISODES * 10,
-                   PATIENT_S, on_spin=on_spin)
+        run = _run(ros_domain_id, {'tolerated_publishers': ['forger']}, EPISODES, PATIENT_S,
+                   target={'hold_at_tti': HOLD_AT_TTI}, on_spin=on_spin)
     finally:
         for node in forgers:
             node.destroy_node()
-    assert forgers and forgers[0].sent == 1
+    assert forgers and forgers[0].sent == 1 and released == [True]
     assert set(run.exit_codes.values()) == {0}, (run.exit_codes, _clock_reason(run))
-    assert len(run.records) == EPISODES * 10 * 20
+    assert len(run.records) == EPISODES * 20
     for role in protocol.PARTICIPANTS:
         counts = run.nodes[role].accounting['status']
         assert counts == {'accepted': 2, 'rejected': 1, 'foreign': 1}, (role, counts)

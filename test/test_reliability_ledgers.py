@@ -34,12 +34,16 @@ pytestmark = pytest.mark.graph
 
 ROOT = Path(__file__).resolve().parents[1]
 OVERRIDES = ['timing.episode_ttis=20']
-EPISODES = 150
+#: the forged-ledger runs: two episodes (40 TTIs), held before HOLD_AT_TTI, so that each is
+#: still going when the forger's ledgers come and when the clock's graph check looks (a
+#: held run, not a long one)
+EPISODES = 2
 #: forged ledgers published (metrics logs the first ten it refuses, one line each)
 FORGED = 5
 #: metrics' log line for each of them
 REFUSED = 'refused forged a ledger for channel'
-#: the tolerated run is held before this TTI while metrics takes the forged ledgers
+#: the runs are held before this TTI: the tolerated one while metrics takes the forged
+#: ledgers (then released), the other until the clock's graph check aborts it
 HOLD_AT_TTI = 30
 
 #: a forger: ``count`` messages once ``readers`` readers matched its writer (with a
@@ -103,16 +107,16 @@ def test_a_forged_ledger_is_named_and_never_summed(tmp_path, ros_domain_id, tole
         forger = _forger(env, log, 'diagnostics', 'ledger', 2, FORGED)
     run = None
     try:
+        held = ('--params', str(held_params(out, HOLD_AT_TTI)))
         if tolerated:  # held until metrics has refused every forged ledger, then let go
-            run = _run_all(ros_domain_id, out, '--tolerate', 'forger',
-                           '--params', str(held_params(out, HOLD_AT_TTI)))
+            run = _run_all(ros_domain_id, out, '--tolerate', 'forger', *held)
             metrics_log = out / 'metrics.log'
             assert wait_for(lambda: metrics_log.exists() and metrics_log.read_text(
                 errors='replace').count(REFUSED) >= FORGED, run,
                 f'{FORGED} x {REFUSED!r} in {metrics_log}'), 'the run ended while held'
             release(ros_domain_id)
-        else:
-            run = _run_all(ros_domain_id, out)
+        else:  # held until the clock refuses or aborts it (never released)
+            run = _run_all(ros_domain_id, out, *held)
         stdout, _ = procs.finish(run, 300, 'run_all.sh')
     finally:
         procs.cleanup(run, forger)
