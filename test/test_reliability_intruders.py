@@ -26,7 +26,7 @@ OVERRIDES = ['timing.episode_ttis=20']
 LONG_EPISODES = 10 ** 4
 #: the run a tolerated forger must not stop
 EPISODES = 20
-#: the forged-'aborted' run waits before this TTI until every reader counted the forgery
+#: the tolerated forgers' runs wait before this TTI until every reader counted the forgery
 HOLD_AT_TTI = 40
 
 
@@ -128,9 +128,11 @@ class Forger(Node):
         self.sent += 1
 
 
-def _forged_run(domain_id, clock=None, episodes=LONG_EPISODES):
-    """The forger joins after 10 TTIs and sends 3 forged 'finished'."""
-    forgers = []
+def _forged_run(domain_id, clock=None, episodes=LONG_EPISODES, held=False):
+    """The forger joins after 10 TTIs and sends 3 forged 'finished'. ``held``: the run waits
+    before TTI HOLD_AT_TTI until every participant counted all 3 as rejected in its own
+    ledger (the delivery, not the forger's matched count), then goes on to its end."""
+    forgers, released = [], []
 
     def on_spin(nodes, executor):
         if not forgers and len(nodes['metrics'].records) >= 10:
@@ -139,13 +141,20 @@ def _forged_run(domain_id, clock=None, episodes=LONG_EPISODES):
             executor.add_node(forgers[0])
         elif forgers and forgers[0].sent < 3:
             forgers[0].forge()
+        elif held and forgers and not released and all(
+                nodes[role].accounting['status'].get('rejected', 0) >= 3
+                for role in protocol.PARTICIPANTS):
+            released.append(nodes['target'].set_parameters(
+                [Parameter('hold_at_tti', value=-1)])[0].successful)
 
     try:
-        run = _run(domain_id, clock, episodes, on_spin=on_spin)
+        run = _run(domain_id, clock, episodes, on_spin=on_spin,
+                   target={'hold_at_tti': HOLD_AT_TTI} if held else None)
     finally:
         for node in forgers:
             node.destroy_node()
     assert forgers, 'the run ended before the forger came'
+    assert released == ([True] if held else [])
     return run, forgers[0]
 
 
@@ -160,9 +169,13 @@ def test_a_forged_finished_is_refused_and_the_forger_named(ros_domain_id):
 
 def test_a_forged_finished_is_refused_by_every_participant(ros_domain_id):
     # the clock lets the forger through: the participants' own check is what stops it
-    run, forger = _forged_run(ros_domain_id, {'tolerated_publishers': ['forger']}, EPISODES)
-    assert forger.sent >= 1
+    run, forger = _forged_run(ros_domain_id, {'tolerated_publishers': ['forger']}, EPISODES,
+                              held=True)
+    assert forger.sent == 3
     _assert_completed_unchanged(run)
+    for role in protocol.PARTICIPANTS:  # all 3 reached every participant, each refused
+        counts = run.nodes[role].accounting['status']
+        assert counts['rejected'] == 3 and counts['accepted'] == 2, (role, counts)
     for role in protocol.PARTICIPANTS:
         assert run.nodes[role].accounting['status']['rejected'] >= 1, role
 

@@ -38,8 +38,6 @@ ALLOWED_WRITER_COUNTS = {
                        'exist before the run starts; their delivery is what the test checks '
                        '(each echo printed a message)',
     'test_docs.py': 'a list of the flags a doc may name; no call',
-    'test_reliability_intruders.py': 'issue 17, open: its helper publishers gate on their '
-                                     "writer's count (docs/development.md, 'Open')",
 }
 WRITER_COUNTS = ('get_subscription_count(', 'count_subscribers(', "'-w'",
                  '--wait-matching-subscriptions')
