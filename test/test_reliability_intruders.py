@@ -21,16 +21,17 @@ from uav_goal_comm.nodes.inprocess import run_in_process
 pytestmark = pytest.mark.rclpy
 
 OVERRIDES = ['timing.episode_ttis=20']
-#: runs an intruder should stop: long enough to still be going when it is noticed (the
-#: clock looks every 0.5 s wall; a quiet machine runs ~100 TTIs per second)
-LONG_EPISODES = 10 ** 4
-#: the run a tolerated forger must not stop
+#: the runs (20 episodes, 400 TTIs)
 EPISODES = 20
-#: the tolerated forgers' runs wait before this TTI until every reader counted the forgery
+#: a run an intruder or a forger joins is held before this TTI (the target's hold_at_tti,
+#: test/held_runs.py): still going when the clock's graph check looks (every 0.5 s wall),
+#: however slow the machine, instead of long enough to be; a tolerated forger's run is
+#: released once every reader counted the forgery
 HOLD_AT_TTI = 40
+HELD = {'hold_at_tti': HOLD_AT_TTI}
 
 
-def _run(domain_id, clock=None, episodes=LONG_EPISODES, liveness_timeout_s=3.0, target=None,
+def _run(domain_id, clock=None, episodes=EPISODES, liveness_timeout_s=3.0, target=None,
          **kwargs):
     return run_in_process({'scenario_overrides': OVERRIDES, 'start_timeout_s': 30.0,
                            'liveness_timeout_s': liveness_timeout_s},
@@ -92,7 +93,7 @@ def test_an_extra_publisher_during_the_run_aborts_it_naming_the_intruder(ros_dom
             executor.add_node(added[0])
 
     try:
-        run = _run(ros_domain_id, on_spin=on_spin)
+        run = _run(ros_domain_id, on_spin=on_spin, target=HELD)
     finally:
         for node in added:
             node.destroy_node()
@@ -101,7 +102,7 @@ def test_an_extra_publisher_during_the_run_aborts_it_naming_the_intruder(ros_dom
     reason = _clock_reason(run)
     assert 'intruder(s) during TTI' in reason, reason
     assert f"node '{name}' (namespace '/') publishes on /uav/pose" in reason
-    assert 10 <= len(run.records) < LONG_EPISODES * 20
+    assert 10 <= len(run.records) <= HOLD_AT_TTI  # aborted while held
     summary = run.summary
     assert summary['complete'] is False and summary['failed'] is True
     assert any(f"node '{name}'" in f for f in summary['failure']), summary['failure']
@@ -128,10 +129,10 @@ class Forger(Node):
         self.sent += 1
 
 
-def _forged_run(domain_id, clock=None, episodes=LONG_EPISODES, held=False):
-    """The forger joins after 10 TTIs and sends 3 forged 'finished'. ``held``: the run waits
-    before TTI HOLD_AT_TTI until every participant counted all 3 as rejected in its own
-    ledger (the delivery, not the forger's matched count), then goes on to its end."""
+def _forged_run(domain_id, clock=None, release=False):
+    """The forger joins after 10 TTIs and sends 3 forged 'finished' while the run is held
+    before TTI HOLD_AT_TTI. ``release``: the run is let go, once every participant counted
+    all 3 as rejected in its own ledger (the delivery, not the forger's matched count)."""
     forgers, released = [], []
 
     def on_spin(nodes, executor):
@@ -141,20 +142,19 @@ def _forged_run(domain_id, clock=None, episodes=LONG_EPISODES, held=False):
             executor.add_node(forgers[0])
         elif forgers and forgers[0].sent < 3:
             forgers[0].forge()
-        elif held and forgers and not released and all(
+        elif release and forgers and not released and all(
                 nodes[role].accounting['status'].get('rejected', 0) >= 3
                 for role in protocol.PARTICIPANTS):
             released.append(nodes['target'].set_parameters(
                 [Parameter('hold_at_tti', value=-1)])[0].successful)
 
     try:
-        run = _run(domain_id, clock, episodes, on_spin=on_spin,
-                   target={'hold_at_tti': HOLD_AT_TTI} if held else None)
+        run = _run(domain_id, clock, on_spin=on_spin, target=HELD)
     finally:
         for node in forgers:
             node.destroy_node()
     assert forgers, 'the run ended before the forger came'
-    assert released == ([True] if held else [])
+    assert released == ([True] if release else [])
     return run, forgers[0]
 
 
@@ -162,15 +162,15 @@ def test_a_forged_finished_is_refused_and_the_forger_named(ros_domain_id):
     run, forger = _forged_run(ros_domain_id)
     assert forger.sent > 0
     assert set(run.exit_codes.values()) == {1}, run.exit_codes  # not a clean 'finished'
-    assert len(run.records) < LONG_EPISODES * 20
+    assert len(run.records) <= HOLD_AT_TTI  # aborted while held
     reason = _clock_reason(run)
     assert "node 'forger' (namespace '/') publishes on /sim/status" in reason, reason
 
 
 def test_a_forged_finished_is_refused_by_every_participant(ros_domain_id):
     # the clock lets the forger through: the participants' own check is what stops it
-    run, forger = _forged_run(ros_domain_id, {'tolerated_publishers': ['forger']}, EPISODES,
-                              held=True)
+    run, forger = _forged_run(ros_domain_id, {'tolerated_publishers': ['forger']},
+                              release=True)
     assert forger.sent == 3
     _assert_completed_unchanged(run)
     for role in protocol.PARTICIPANTS:  # all 3 reached every participant, each refused
@@ -282,7 +282,7 @@ def test_a_forged_aborted_does_not_stop_the_run_and_the_clock_names_it(ros_domai
 
     try:
         run = _run(ros_domain_id, {'tolerated_publishers': ['forger']}, EPISODES, PATIENT_S,
-                   target={'hold_at_tti': HOLD_AT_TTI}, on_spin=on_spin)
+                   target=HELD, on_spin=on_spin)
     finally:
         for node in forgers:
             node.destroy_node()
