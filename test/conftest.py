@@ -1,7 +1,7 @@
-"""Fixtures of every test: its own DDS domain, discovery kept local, Fast DDS on UDPv4 (not
-shared memory) and abandoned shared memory cleaned, nothing of rclpy left behind (nodes,
-contexts, DDS threads), the rclpy tier in child processes, tiers enforced, and a crash while
-the interpreter exits printed with its stacks."""
+"""Fixtures of every test: its own DDS domain, discovery kept local, nothing of rclpy left
+behind (nodes, contexts, DDS threads), Fast DDS's abandoned shared memory cleaned, the
+rclpy tier in child processes, tiers enforced, and a crash while the interpreter exits
+printed with its stacks."""
 
 import contextlib
 import faulthandler
@@ -20,16 +20,6 @@ from ros_domains import leased_domain
 # its own domain id, leased so that concurrent runs never share one (ros_domains.py).
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_LOCALHOST_ONLY', None)
-# Fast DDS on UDP (loopback) only, not shared memory, for this process and everything the
-# tests start: under the suite's load its shared-memory port allocation races (a SIGKILLed
-# participant's port files, a 2 s port mutex; eProsima/Fast-DDS#6117, #5737), and a
-# participant that lost the race ('Failed init_port fastrtps_port7004: open_and_lock_file
-# failed' in its log) announces a port another process holds, hears no unicast and is never
-# matched: a CI rehearsal's run refused to start after 60 s, "a node whose name is not
-# discovered yet". No test checks the transport; the same tests' CPU is unchanged (UDPv4 60-62
-# vs shared memory 60-70 CPU s for test_ros_multiprocess.py). FASTDDS_BUILTIN_TRANSPORTS=DEFAULT
-# in the environment runs the suite on shared memory again.
-os.environ.setdefault('FASTDDS_BUILTIN_TRANSPORTS', 'UDPv4')
 
 _counter = itertools.count()
 
@@ -160,11 +150,10 @@ def nothing_of_rclpy_left_behind():
 
 
 # --- Fast DDS shared memory ------------------------------------------------------------------
-# The tests run on UDPv4 (above), but a run with FASTDDS_BUILTIN_TRANSPORTS=DEFAULT, a test
-# that overrides it and other runs on this machine use shared memory: a SIGKILLed process
-# leaves its segments and port files in /dev/shm (73 after one CI run). `fastdds shm clean`
-# removes the ones it can tell are abandoned and leaves the ones in use alone; it does not
-# see port files without their lock file.
+# A SIGKILLed process (the tests kill nodes, graphs, CLIs) leaves its shared-memory segments
+# and port files in /dev/shm (73 after one CI run). `fastdds shm clean` removes the ones it
+# can tell are abandoned and leaves the ones in use (another run beside this one) alone; it
+# does not see port files without their lock file (docs/development.md, "Open").
 FASTDDS_CLI = Path(sys.executable).parent.parent / 'tools' / 'fastdds' / 'fastdds.py'
 
 
