@@ -173,10 +173,14 @@ def test_fuzzer_process_against_run_all(tmp_path, ros_domain_id):
     assert first_difference(records, reference_records(
         scenario, PController(scenario), episodes)) is None
     counts = json.loads(counts_file.read_text())
-    # every TTI from the hold to the margin before the end was fuzzed (and those before
-    # the hold that the fuzzer saw opened)
+    # every TTI from the first pose the fuzzer saw to the margin before the end was fuzzed,
+    # none skipped. Where it begins is discovery's: its reader of uav/pose is made when
+    # the run starts and the uav's writer may match it only after the release (a CI
+    # rehearsal's fuzz began at TTI 21, one after the hold: a bound of 'from the hold on'
+    # failed there)
     ttis = episodes * scenario.timing.episode_ttis
-    assert counts['fuzzed_ttis'] >= ttis - HOLD_AT_TTI - MARGIN_TTIS, counts
+    first = counts['first_fuzzed_tti']
+    assert first is not None and counts['fuzzed_ttis'] == ttis - MARGIN_TTIS - first, counts
     assert counts['type_confusion_matched'] == 0
     assert all(_delivered(counts)[key] > 0 for key in INPUT_TOPICS), counts
     # the recorder believed the clock's 'finished' (not a fuzzed or replayed status) and

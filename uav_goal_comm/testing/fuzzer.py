@@ -137,6 +137,7 @@ class FuzzerNode(SimNode):
         #: per topic, the last TTI seen (observing the topics that say who closed what)
         self.last_seen: dict[str, int] = {}
         self.fuzzed_ttis = 0
+        self.first_fuzzed_tti: int | None = None  # the TTI of the first pose it fuzzed
         self._observed = 0
         self.unmatched_skipped = 0
         self.negative_clock = 0  # /clock messages with a negative time (rclpy chokes)
@@ -291,6 +292,8 @@ class FuzzerNode(SimNode):
         if not self._fuzzing(k):
             return
         self.fuzzed_ttis += 1
+        if self.first_fuzzed_tti is None:
+            self.first_fuzzed_tti = k
         rng = np.random.default_rng([self.seed, 0, k])
         keys = list(INPUT_TOPICS)
         for _ in range(self.per_tti):
@@ -503,6 +506,7 @@ class FuzzerNode(SimNode):
         return messages.typed(cdr.ACK, ns, values, items)
     def counts(self) -> dict:
         return {'seed': self.seed, 'fuzzed_ttis': self.fuzzed_ttis,
+                'first_fuzzed_tti': self.first_fuzzed_tti,
                 'total_sent': self.total_sent(),
                 'sent': {key: dict(c) for key, c in sorted(self.sent.items())},
                 'type_confusion_matched': self.type_confusion_matched,
