@@ -46,7 +46,7 @@ pytestmark = [pytest.mark.cli, pytest.mark.skipif(
 def _env(domain_id):
     return dict(os.environ, AMENT_PREFIX_PATH=str(VENV),
                 PATH=f'{VENV / "bin"}{os.pathsep}{os.environ["PATH"]}',
-                ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+                ROS_DOMAIN_ID=str(domain_id))
 
 
 def _run_all(env, out, episodes, *extra):

@@ -32,7 +32,7 @@ pytestmark = [pytest.mark.cli, pytest.mark.skipif(
 def _env(domain_id):
     return dict(os.environ, AMENT_PREFIX_PATH=str(VENV), ROS_DOMAIN_ID=str(domain_id),
                 PATH=f'{VENV / "bin"}{os.pathsep}{os.environ["PATH"]}',
-                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+                PYTHONUNBUFFERED='1')
 
 
 def _ros2(env, *args):

@@ -208,7 +208,7 @@ def test_ctrl_c_on_six_ros2_run_processes_keeps_the_partial_summary(tmp_path, ro
         f"/**/metrics:\n  ros__parameters:\n    output_dir: '{out}'\n")
     env = dict(os.environ, AMENT_PREFIX_PATH=str(VENV), ROS_DOMAIN_ID=str(ros_domain_id),
                PATH=f'{VENV / "bin"}{os.pathsep}{os.environ["PATH"]}',
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+               PYTHONUNBUFFERED='1')
     codes_file = out / 'codes.json'
     cmds = {role: [str(ROS2), 'run', 'uav_goal_comm', role, '--ros-args', '--params-file',
                    str(ROOT / 'config' / 'ros_params.yaml'), '--params-file', str(run_params)]

@@ -55,7 +55,7 @@ def cli_env(domain_id, prefixes=(VENV,)):
     """What `source .venv/bin/activate` gives (plus this test's domain)."""
     return dict(os.environ, AMENT_PREFIX_PATH=os.pathsep.join(str(p) for p in prefixes),
                 PATH=f'{VENV / "bin"}{os.pathsep}{os.environ["PATH"]}',
-                ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+                ROS_DOMAIN_ID=str(domain_id))
 
 
 def ros2(env, *args, timeout=120):

@@ -145,8 +145,7 @@ def test_real_ros2_cli_on_the_colcon_install(colcon_prefix, tmp_path, ros_domain
     prefix = colcon_prefix
     venv = Path(sys.prefix)
     env = dict(os.environ, AMENT_PREFIX_PATH=f'{prefix}{os.pathsep}{venv}',
-               PYTHONPATH=str(_site_packages(prefix)), ROS_DOMAIN_ID=str(ros_domain_id),
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+               PYTHONPATH=str(_site_packages(prefix)), ROS_DOMAIN_ID=str(ros_domain_id))
 
     def ros2(*args, timeout=120):
         return subprocess.run([str(ROS2), *args], env=env, capture_output=True, text=True,

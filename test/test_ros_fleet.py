@@ -86,7 +86,7 @@ def test_bad_fleet_flags_are_named(tmp_path):
 def _env(domain_id):
     return dict(os.environ, AMENT_PREFIX_PATH=str(VENV),
                 PATH=f'{VENV / "bin"}{os.pathsep}{os.environ["PATH"]}',
-                ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                ROS_DOMAIN_ID=str(domain_id),
                 PYTHONUNBUFFERED='1')
 
 

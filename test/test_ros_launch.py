@@ -43,7 +43,7 @@ def _env(domain_id):
     """What `source .venv/bin/activate` gives (plus this test's domain)."""
     return dict(os.environ, AMENT_PREFIX_PATH=str(VENV), ROS_DOMAIN_ID=str(domain_id),
                 PATH=f'{VENV / "bin"}{os.pathsep}{os.environ["PATH"]}',
-                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+                PYTHONUNBUFFERED='1')
 
 
 def _launch(out, domain_id, *args):

@@ -49,7 +49,7 @@ def _graph(out: Path, namespace: str, env: dict) -> dict:
 def test_two_namespaced_graphs_in_one_domain_run_to_the_end(tmp_path, ros_domain_id):
     env = dict(os.environ, AMENT_PREFIX_PATH=str(VENV), ROS_DOMAIN_ID=str(ros_domain_id),
                PATH=f'{VENV / "bin"}{os.pathsep}{os.environ["PATH"]}',
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+               PYTHONUNBUFFERED='1')
     graphs = {}
     try:
         # started interleaved, a then b node by node: each graph's nodes see the other's

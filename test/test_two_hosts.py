@@ -191,6 +191,7 @@ def test_ros_graph_across_two_hosts_equals_core_env(two_hosts, tmp_path, ros_dom
         env = dict(os.environ, FASTDDS_BUILTIN_TRANSPORTS='UDPv4',
                    ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET')
         env.pop('ROS_STATIC_PEERS', None)
+        env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)  # (conftest's: loopback only)
         cmd = ['bash', str(RUN_ALL), '--nodes', subset, '--domain-id', str(ros_domain_id),
                '--episodes', str(episodes), '--seed', str(seed), '--output-dir', str(out),
                '--timeout', '200']
