@@ -19,12 +19,9 @@ from ros_domains import leased_domain
 
 # Several pytest runs may share this machine: keep discovery on this host, and give every test
 # its own domain id, leased so that concurrent runs never share one (ros_domains.py).
-# Discovery on this host as rmw_fastrtps's LOCALHOST range does it, but on loopback UDP only:
-# the Fast DDS profile below, taken as it is (SYSTEM_DEFAULT), for this process and everything
-# the tests start. LOCALHOST itself adds shared memory, whose port allocation races under the
-# suite's load (the profile's comment; FASTDDS_BUILTIN_TRANSPORTS is not read under
-# LOCALHOST, rmw sets the transports itself). A test that needs another range (the two hosts)
-# sets it and drops the profile.
+# Discovery on this host as rmw_fastrtps's LOCALHOST range does it, but on loopback UDP only
+# (why: the profile's comment), for this process and everything the tests start; SYSTEM_DEFAULT
+# makes rmw take the profile as it is. The two-host test sets its own range, without it.
 FASTDDS_PROFILE = Path(__file__).with_name('fastdds_udp_localhost.xml')
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT'
 os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE)

@@ -53,6 +53,11 @@ def _pose_publisher(context, name):
     return node
 
 
+def _release(nodes) -> bool:
+    """Let the held run go on (the target's hold_at_tti = -1); whether the target took it."""
+    return nodes['target'].set_parameters([Parameter('hold_at_tti', value=-1)])[0].successful
+
+
 def _clock_reason(run):
     return run.nodes['sim_clock'].reason
 
@@ -145,8 +150,7 @@ def _forged_run(domain_id, clock=None, release=False):
         elif release and forgers and not released and all(
                 nodes[role].accounting['status'].get('rejected', 0) >= 3
                 for role in protocol.PARTICIPANTS):
-            released.append(nodes['target'].set_parameters(
-                [Parameter('hold_at_tti', value=-1)])[0].successful)
+            released.append(_release(nodes))
 
     try:
         run = _run(domain_id, clock, on_spin=on_spin, target=HELD)
@@ -277,8 +281,7 @@ def test_a_forged_aborted_does_not_stop_the_run_and_the_clock_names_it(ros_domai
             forgers[0].sent += 1
         elif forgers and forgers[0].sent and not released and all(
                 nodes[role].accounting['status'].get('rejected', 0) >= 1 for role in readers):
-            released.append(nodes['target'].set_parameters(
-                [Parameter('hold_at_tti', value=-1)])[0].successful)
+            released.append(_release(nodes))
 
     try:
         run = _run(ros_domain_id, {'tolerated_publishers': ['forger']}, EPISODES, PATIENT_S,
