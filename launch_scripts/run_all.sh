@@ -340,11 +340,14 @@ stop_nodes_here() {
   await_gone 100 "${left[@]}" || true
 }
 stopping='' stopped_here=()
+# A further signal (a second Ctrl-C) during the orderly stop is noted, not obeyed: the
+# supervisor and the nodes finish their stop (metrics writes the partial summary)
+note_further_signals() {
+  trap 'echo "run_all: already stopping (the partial summary is being written)" >&2' INT TERM
+}
 cleanup() {
   trap - EXIT
-  # a further signal (a second Ctrl-C) during the orderly stop is noted, not obeyed: the
-  # supervisor and the nodes finish their stop (metrics writes the partial summary)
-  trap 'echo "run_all: already stopping (the partial summary is being written)" >&2' INT TERM
+  note_further_signals
   local alive=()
   for node in "${!pid_of[@]}"; do  # the simulation first; the observers after it
     [[ $node == recorder || $node == viz ]] && continue
@@ -380,6 +383,9 @@ cleanup() {
 on_signal() {
   [[ -n $stopping ]] && return
   stopping=$1
+  # before the line that says the stop began: a second press that follows that line is
+  # noted, never taken by this trap (which returns above) in the gap before cleanup's
+  note_further_signals
   echo "run_all: interrupted by SIG$1, stopping the nodes" >&2
   cleanup
   if [[ -f $output_dir/summary.json ]]; then
