@@ -192,19 +192,39 @@ def _first_pids(out):
     return pids
 
 
+#: the respawn test's run: 20 episodes of 20 TTIs, held (and killed) before this TTI, which
+#: is mid-episode: the record is cut inside episode 15 and the resume replays from TTI 300
+KILL_AT_TTI = 310
+RESPAWN_EPISODES = 20
+
+
 @pytest.mark.graph
 @pytest.mark.parametrize('role', ['channel', 'metrics'])
 def test_a_killed_fleet_process_is_respawned_and_the_records_are_the_same(
         tmp_path, ros_domain_id, role):
     """SIGKILL of a fleet process mid-run: the supervisor restarts the graph, every process
-    resumes at the first episode the record does not hold, the records equal the env's."""
-    episodes = 60
+    resumes at the first episode the record does not hold, the records equal the env's.
+    The run is held (the target process's hold_at_tti) before KILL_AT_TTI, so the kill lands
+    while it is going whatever the machine's pace, not in a run made long for it; metrics has
+    recorded every TTI before the hold when the kill comes. The respawned target holds there
+    again; the test releases it once the new clock says so (a set sent before could reach
+    the dying one)."""
+    episodes = RESPAWN_EPISODES
     run = procs.start(_args(tmp_path, episodes, '--domain-id', str(ros_domain_id), '--respawn',
-                            '--timeout', '400'), cwd=ROOT, stdout=subprocess.PIPE,
-                      stderr=subprocess.STDOUT, text=True)
+                            '--timeout', '400', '--params',
+                            str(held_params(tmp_path, KILL_AT_TTI))),
+                      cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    clock_log = tmp_path / 'sim_clock.log'
+    held = f'{HELD_LINE} {KILL_AT_TTI} '
     try:
-        _wait_for_ttis(tmp_path, run, 300)
+        assert wait_for_text(clock_log, held, run, 300), 'the run ended before its hold'
+        _wait_for_ttis(tmp_path, run, KILL_AT_TTI)
         os.kill(_first_pids(tmp_path)[role], signal.SIGKILL)
+        # the clock's log goes on across the respawn (appended): its second hold is the new
+        # graph's, held by the new target
+        assert wait_for(lambda: clock_log.read_text(errors='replace').count(held) >= 2, run,
+                        'the respawned graph held', 300), 'the run ended before the respawn'
+        set_parameter(ros_domain_id, '/target', 'hold_at_tti', -1)
         out, _ = procs.finish(run, 420)
     finally:
         procs.stop(run, 60)
@@ -214,5 +234,5 @@ def test_a_killed_fleet_process_is_respawned_and_the_records_are_the_same(
     assert (tmp_path / 'ttis.jsonl').read_text().splitlines(keepends=True) == reference
     summary = json.loads((tmp_path / 'summary.json').read_text())
     (restart,) = summary['restarts']
-    assert restart['roles'] == [role] and restart['resumed_at_tti'] % 20 == 0, restart
+    assert restart['roles'] == [role] and restart['resumed_at_tti'] == 300, restart
     assert summary['complete'] and summary['episodes'] == episodes
