@@ -49,6 +49,17 @@ def wait_for_text(path: Path, text: str, proc=None, timeout_s: float = 180.0) ->
                     proc, f'{text!r} in {path}', timeout_s)
 
 
+def held_after_restarts(clock_log: Path, hold_at_tti: int, restarts: int) -> bool:
+    """Whether the clock of the graph respawned ``restarts`` times (0: the first graph) said
+    it is held before ``hold_at_tti``. The supervisor appends each respawned clock's log to
+    the same file after its mark (runtime/supervisor.py RESTART_MARK); a hold said before
+    the mark is an earlier graph's, whose target may be dying (a set sent to it is lost)."""
+    from uav_goal_comm.runtime.supervisor import RESTART_MARK
+    text = clock_log.read_text(errors='replace') if clock_log.exists() else ''
+    parts = text.split(f'{RESTART_MARK} ')
+    return len(parts) == restarts + 1 and f'{HELD_LINE} {hold_at_tti} ' in parts[-1]
+
+
 def set_parameter(domain_id: int, node_name: str, name: str, value,
                   timeout_s: float = 120.0) -> None:
     """Set ``name`` of the node ``node_name`` (e.g. '/target') as ``ros2 param set`` would,

@@ -9,8 +9,11 @@ import os
 from pathlib import Path
 import signal
 import subprocess
-import time
 
+from held_runs import held_after_restarts
+from held_runs import held_params
+from held_runs import release
+from held_runs import wait_for
 import procs
 import pytest
 from run_files import pids
@@ -84,35 +87,49 @@ def test_a_record_is_packed_and_read_back_unchanged():
         records.header_bytes(10, 17)
 
 
-def _run_all(out, domain_id):
+#: run_all.sh's runs here: RUN_ALL_EPISODES of 50 TTIs; the killed one is held (the target's
+#: hold_at_tti) and killed before KILL_AT_TTI, inside episode 8
+RUN_ALL_EPISODES, KILL_AT_TTI = 10, 410
+
+
+def _run_all(out, domain_id, *extra):
     return procs.start(
         ['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'), '--domain-id', str(domain_id),
-         '--output-dir', str(out), '--episodes', '30', '--set', 'timing.episode_ttis=50',
-         '--records', 'compact', '--no-record', '--no-plot', '--timeout', '300'],
+         '--output-dir', str(out), '--episodes', str(RUN_ALL_EPISODES), '--set',
+         'timing.episode_ttis=50', '--records', 'compact', '--no-record', '--no-plot',
+         '--timeout', '300', *extra],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
 @pytest.mark.graph
 def test_run_all_resumes_the_compact_record_byte_for_byte(tmp_path, ros_domain_id):
     """run_all.sh --records compact: a SIGKILL mid-run, the graph respawned by the supervisor
-    (resume_from the ttis.bin), and the file equals a clean run's byte for byte."""
+    (resume_from the ttis.bin), and the file equals a clean run's byte for byte. The killed
+    run is held before KILL_AT_TTI (so the kill lands while it is going, whatever the
+    machine's pace) and killed once the file holds every TTI before it; the respawned target
+    holds there again until the new clock says so, and is then released."""
     clean = _run_all(tmp_path / 'clean', ros_domain_id)
     stdout, _ = procs.finish(clean, 300, 'the clean run')
     assert clean.returncode == 0, stdout
     out = tmp_path / 'killed'
     path = out / records.COMPACT_FILE
-    run = _run_all(out, ros_domain_id)
+    run = _run_all(out, ros_domain_id, '--params', str(held_params(out, KILL_AT_TTI)))
+    clock_log = out / 'sim_clock.log'
     try:
-        size = records.record_size(10)
-        deadline = time.monotonic() + 180
-        while not (path.exists() and path.stat().st_size > 12 + 400 * size):
-            assert run.poll() is None and time.monotonic() < deadline, procs.finish(run, 60)
-            time.sleep(0.05)
+        full = 12 + KILL_AT_TTI * records.record_size(10)  # the header, then every record
+        assert wait_for(lambda: path.exists() and path.stat().st_size >= full, run,
+                        f'{KILL_AT_TTI} records in {path}'), procs.finish(run, 60)
+        assert path.stat().st_size == full  # held: not one record more
+        assert wait_for(lambda: held_after_restarts(clock_log, KILL_AT_TTI, 0), run,
+                        'the hold'), procs.finish(run, 60)
         os.kill(pids(out)['channel'], signal.SIGKILL)
+        assert wait_for(lambda: held_after_restarts(clock_log, KILL_AT_TTI, 1), run,
+                        'the respawned graph held'), procs.finish(run, 60)
+        release(ros_domain_id)
         stdout, _ = procs.finish(run, 300, 'the killed run')
     finally:
         procs.cleanup(run)
     assert run.returncode == 0, stdout
     assert path.read_bytes() == (tmp_path / 'clean' / records.COMPACT_FILE).read_bytes()
     (restart,) = json.loads((out / 'summary.json').read_text())['restarts']
-    assert restart['roles'] == ['channel'] and restart['resumed_at_tti'] % 50 == 0, restart
+    assert restart['roles'] == ['channel'] and restart['resumed_at_tti'] == 400, restart

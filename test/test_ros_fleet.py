@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 
+from held_runs import held_after_restarts
 from held_runs import HELD_LINE
 from held_runs import held_params
 from held_runs import set_parameter
@@ -215,14 +216,12 @@ def test_a_killed_fleet_process_is_respawned_and_the_records_are_the_same(
                             str(held_params(tmp_path, KILL_AT_TTI))),
                       cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     clock_log = tmp_path / 'sim_clock.log'
-    held = f'{HELD_LINE} {KILL_AT_TTI} '
     try:
-        assert wait_for_text(clock_log, held, run, 300), 'the run ended before its hold'
+        assert wait_for(lambda: held_after_restarts(clock_log, KILL_AT_TTI, 0), run,
+                        'the hold', 300), 'the run ended before its hold'
         _wait_for_ttis(tmp_path, run, KILL_AT_TTI)
         os.kill(_first_pids(tmp_path)[role], signal.SIGKILL)
-        # the clock's log goes on across the respawn (appended): its second hold is the new
-        # graph's, held by the new target
-        assert wait_for(lambda: clock_log.read_text(errors='replace').count(held) >= 2, run,
+        assert wait_for(lambda: held_after_restarts(clock_log, KILL_AT_TTI, 1), run,
                         'the respawned graph held', 300), 'the run ended before the respawn'
         set_parameter(ros_domain_id, '/target', 'hold_at_tti', -1)
         out, _ = procs.finish(run, 420)
