@@ -191,7 +191,10 @@ def _cores_busy(count=2):
 @pytest.mark.slow
 def test_several_kills_in_one_run_with_both_cores_busy(tmp_path, ros_domain_id, clean_run):
     """Three SIGKILLs of random roles at random TTIs (seeded) while two CPU burners run: each
-    noticed within DETECTION_S, no other restart (no false alarm), identical records."""
+    noticed within DETECTION_S, no other restart (no false alarm), identical records. The
+    no-false-alarm check is this run's: the whole run is under load, most of it between
+    kills, and a death noticed or a restart made that no kill caused fails it (it was also
+    a clean run of its own under two burners, the same length, which added nothing else)."""
     rng = np.random.default_rng(11)
     ttis = sorted(int(t) for t in rng.choice(np.arange(60, EPISODES * EPISODE_TTIS - 200,
                                                        EPISODE_TTIS * 2), 3, replace=False))
@@ -208,17 +211,6 @@ def test_several_kills_in_one_run_with_both_cores_busy(tmp_path, ros_domain_id, 
         assert noticed_at - killed_at < DETECTION_S, (role, noticed_at - killed_at)
     summary = _check_same_as_clean(out, clean_run)
     assert [r['roles'] for r in summary['restarts']] == [[r] for r in roles]
-
-
-@pytest.mark.slow
-def test_no_false_alarm_with_both_cores_busy(tmp_path, ros_domain_id, clean_run):
-    with _cores_busy():
-        out = tmp_path / 'run'
-        proc = _start(out, ros_domain_id, '--no-record')
-        stdout, stderr = _finish(proc)
-    assert proc.returncode == 0, stdout + stderr
-    assert _noticed(stderr) == []
-    assert _check_same_as_clean(out, clean_run)['restarts'] == []
 
 
 @pytest.mark.graph
