@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # Build the message package uav_goal_comm_interfaces (interfaces/uav_goal_comm_interfaces:
-# ament_cmake + rosidl_generate_interfaces) against the ROS 2 Jazzy wheels of a venv and
-# install it into the venv's prefix, as colcon would into install/: the Python module into
-# site-packages, the type support libraries into lib/ (the wheels' bootstrapper puts it on
-# LD_LIBRARY_PATH), the .msg files and the ament index entries into share/. Then
+# ament_cmake + rosidl_generate_interfaces) against the ROS 2 Jazzy wheels of a venv with
+# colcon, as a ROS 2 workspace builds it, into VENV/ros_ws (build/, log/ and an isolated
+# install/uav_goal_comm_interfaces of its own, which test_ros_colcon_layout.py checks alone),
+# and install the same build into the venv's prefix (`cmake --install --prefix`): the Python
+# module into site-packages, the type support libraries into lib/ (the wheels' bootstrapper
+# puts it on LD_LIBRARY_PATH), the .msg files and the ament index entries into share/. Then
 # `from uav_goal_comm_interfaces.msg import Command` works in the venv, and so do
 # `ros2 topic echo` and, with the venv on AMENT_PREFIX_PATH (bin/activate puts it there),
 # `ros2 interface show uav_goal_comm_interfaces/msg/Command`.
@@ -15,7 +17,13 @@
 # script have not changed since the last build and the module imports.
 #
 # With a third argument, the same for another message package's source folder (ament_cmake
-# + rosidl: the jazzy tf2_msgs and composition_interfaces that build_ros_extras.sh unpacks).
+# + rosidl: the jazzy tf2_msgs and composition_interfaces that build_ros_extras.sh unpacks),
+# built with cmake alone into VENV/build/PACKAGE and installed into the venv (no colcon
+# install of its own).
+#
+# ament bakes the compile-time prefix into share/PACKAGE/local_setup.sh (the default of
+# AMENT_CURRENT_PREFIX): the venv's copy of that file names the colcon install, an equal
+# install of the same build. The venv never sources it (bin/activate sets AMENT_PREFIX_PATH).
 #
 # usage: launch_scripts/build_interfaces.sh VENV CHECKOUT [PACKAGE_DIR]   (setup.sh runs it)
 set -euo pipefail
@@ -29,7 +37,12 @@ else
   pkg=uav_goal_comm_interfaces
   src=$root/interfaces/$pkg
 fi
-build=$venv/build/$pkg
+if [[ $pkg == uav_goal_comm_interfaces ]]; then
+  ws=$venv/ros_ws  # colcon's: build/$pkg, install/$pkg, log/
+  build=$ws/build/$pkg
+else
+  ws='' build=$venv/build/$pkg
+fi
 stamp=$venv/.${pkg}_build.sha256
 python=$venv/bin/python
 
@@ -51,11 +64,14 @@ fi
 imports() {
   (cd / && "$python" -c "$check") >/dev/null 2>&1
 }
-if [[ -f $stamp && $(cat "$stamp") == "$want" ]] && imports; then
+if [[ -f $stamp && $(cat "$stamp") == "$want" ]] && imports &&
+   { [[ -z $ws ]] || [[ -f $ws/install/$pkg/share/$pkg/package.xml ]]; }; then
   echo "build_interfaces: $pkg in $venv is up to date"
   exit 0
 fi
-for tool in cmake make c++; do
+tools=(cmake make c++)
+[[ -n $ws ]] && tools+=("$venv/bin/colcon")
+for tool in "${tools[@]}"; do
   command -v $tool >/dev/null || {
     echo "build_interfaces: '$tool' not found; $pkg needs cmake, make and a C++ compiler" \
          "(Debian: apt-get install cmake g++)" >&2; exit 1; }
@@ -73,16 +89,31 @@ if [[ -f $build/CMakeCache.txt ]] &&
    ! grep -qxF "CMAKE_HOME_DIRECTORY:INTERNAL=$src" "$build/CMakeCache.txt"; then
   rm -rf "$build"
 fi
+# (the build folder of the layout before colcon built this package, if any)
+[[ -n $ws ]] && rm -rf "$venv/build/$pkg"
 mkdir -p "$build"
 log=$build/build.log
 start=$SECONDS
-# the wheels' ament index is the venv's share/ament_index; the generators run the venv's
-# Python (FindPython3 takes the active venv first)
-if ! (export AMENT_PREFIX_PATH=$venv VIRTUAL_ENV=$venv PATH=$venv/bin:$PATH
-      cmake -S "$src" -B "$build" -DCMAKE_INSTALL_PREFIX="$venv" -DCMAKE_BUILD_TYPE=Release \
-            -DPython3_EXECUTABLE="$python" -DBUILD_TESTING=OFF "${project_include[@]}" &&
-      cmake --build "$build" -j "$(nproc)" &&
-      cmake --install "$build") >"$log" 2>&1; then
+# the underlay is the venv: the wheels' CMake packages and ament index (share/ament_index),
+# ament_cmake through PATH's venv/bin; the generators run the venv's Python (FindPython3
+# takes the active venv first)
+build_and_install() {
+  export AMENT_PREFIX_PATH=$venv VIRTUAL_ENV=$venv PATH=$venv/bin:$PATH
+  local args=(-DCMAKE_BUILD_TYPE=Release -DPython3_EXECUTABLE="$python" -DBUILD_TESTING=OFF
+              "${project_include[@]}")
+  if [[ -n $ws ]]; then
+    # colcon's own log of the build goes to $ws/log; its output to $log with the rest
+    "$venv/bin/colcon" --log-base "$ws/log" build --base-paths "$src" \
+      --build-base "$ws/build" --install-base "$ws/install" --event-handlers console_direct+ \
+      --cmake-args "${args[@]}" &&
+    cmake --install "$build" --prefix "$venv"
+  else
+    cmake -S "$src" -B "$build" -DCMAKE_INSTALL_PREFIX="$venv" "${args[@]}" &&
+    cmake --build "$build" -j "$(nproc)" &&
+    cmake --install "$build"
+  fi
+}
+if ! (build_and_install) >"$log" 2>&1; then
   tail -n 30 "$log" >&2
   echo "build_interfaces: building $pkg failed (the whole log: $log)" >&2
   exit 1

@@ -6,10 +6,11 @@
 # It also makes the venv an ament prefix for the package (ament index marker,
 # share/uav_goal_comm/{package.xml,config,launch_scripts}, lib/uav_goal_comm/<node>) and
 # makes bin/activate put the venv on AMENT_PREFIX_PATH, as a colcon install/setup.bash would.
-# It builds the message package uav_goal_comm_interfaces (interfaces/) into the venv
+# It builds the message package uav_goal_comm_interfaces (interfaces/) with colcon into
+# .venv/ros_ws (a colcon install of its own) and installs it into the venv
 # (launch_scripts/build_interfaces.sh: needs cmake, make and g++; ~1 min, skipped when
 # nothing changed), and the jazzy packages PyPI has no wheel of (build_ros_extras.sh:
-# tf2_msgs and composition_interfaces built the same way, launch and launch_ros installed;
+# tf2_msgs and composition_interfaces built with cmake, launch and launch_ros installed;
 # with --with-ros2cli also ros2launch and ros2interface) from ROS_JAZZY_SRC (default
 # ../shared/vendor/ros-jazzy-extra-src.tar.gz beside the checkout), skipped when unchanged.
 #

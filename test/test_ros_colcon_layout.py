@@ -2,8 +2,10 @@
 ament index, then <prefix>/lib/uav_goal_comm/<node>) finds every node; the installed
 run_all.sh then runs a short simulation from the install tree alone. The message package
 (interfaces/uav_goal_comm_interfaces, ament_cmake) is inside the package's folder, where
-colcon does not look: `--base-paths src src/uav_goal_comm/interfaces` finds both, and its
-install is a working message package of its own."""
+colcon does not look: `--base-paths src src/uav_goal_comm/interfaces` finds both. setup.sh
+builds the message package with colcon (launch_scripts/build_interfaces.sh: VENV/ros_ws),
+and its install there is checked as a working message package of its own; the workspace
+here builds the Python package over the venv (its C++ is not compiled a second time)."""
 
 import json
 import os
@@ -42,6 +44,10 @@ def _site_packages(prefix):
             'site-packages')
 
 
+#: setup.sh's colcon install of the message package (launch_scripts/build_interfaces.sh)
+INTERFACES_PREFIX = VENV / 'ros_ws' / 'install' / INTERFACES
+
+
 @pytest.fixture(scope='module')
 def colcon_prefix(tmp_path_factory):
     """The package built once by colcon into a temporary workspace: its install prefix."""
@@ -51,27 +57,36 @@ def colcon_prefix(tmp_path_factory):
     src = ws / 'src' / 'uav_goal_comm'
     src.mkdir(parents=True)
     _copy_package(src)
-    listed = subprocess.run([str(COLCON), '--log-base', 'log', 'list', '--names-only'],
-                            cwd=ws, capture_output=True, text=True, timeout=120)
-    assert listed.stdout.split() == ['uav_goal_comm'], listed.stdout + listed.stderr
-    # the underlay is the venv (rclpy and the wheels' CMake packages), as after
-    # `source .venv/bin/activate`; ament_cmake is found through PATH's venv/bin
+
+    def listed(*base_paths):
+        run = subprocess.run([str(COLCON), '--log-base', 'log', 'list', '--names-only',
+                              *base_paths], cwd=ws, capture_output=True, text=True,
+                             timeout=120)
+        return sorted(run.stdout.split()), run.stdout + run.stderr
+
+    names, text = listed()
+    assert names == ['uav_goal_comm'], text
+    names, text = listed('--base-paths', 'src', 'src/uav_goal_comm/interfaces')
+    assert names == ['uav_goal_comm', INTERFACES], text
+    # the underlay is the venv (rclpy, the wheels' CMake packages and the message package
+    # setup.sh installed), as after `source .venv/bin/activate`
     env = dict(os.environ, AMENT_PREFIX_PATH=str(VENV),
                PATH=f'{VENV / "bin"}{os.pathsep}{os.environ["PATH"]}')
     build = subprocess.run([str(COLCON), '--log-base', 'log', 'build', '--base-paths', 'src',
-                            'src/uav_goal_comm/interfaces', '--build-base', 'build',
-                            '--install-base', 'install', '--cmake-args',
-                            f'-DPython3_EXECUTABLE={sys.executable}', '-DBUILD_TESTING=OFF'],
+                            '--build-base', 'build', '--install-base', 'install'],
                            cwd=ws, capture_output=True, text=True, timeout=1200, env=env)
     assert build.returncode == 0, build.stdout + build.stderr
-    assert 'Summary: 2 packages finished' in build.stdout, build.stdout
+    assert 'Summary: 1 package finished' in build.stdout, build.stdout
     return ws / 'install' / 'uav_goal_comm'
 
 
-def test_colcon_builds_and_installs_the_message_package(colcon_prefix, tmp_path):
-    """The install of uav_goal_comm_interfaces alone (not the venv's copy) gives the
-    messages: the module from install/, its libraries, its .msg files and index entry."""
-    prefix = colcon_prefix.parent / INTERFACES
+def test_colcon_builds_and_installs_the_message_package(tmp_path):
+    """setup.sh's colcon install of uav_goal_comm_interfaces alone (not the venv's copy)
+    gives the messages: the module from install/, its libraries, its .msg files and index
+    entry."""
+    prefix = INTERFACES_PREFIX
+    assert (prefix / 'share' / INTERFACES / 'package.xml').is_file(), \
+        f'no colcon install of {INTERFACES} at {prefix}: run launch_scripts/setup.sh'
     share = prefix / 'share' / INTERFACES
     assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' /
             INTERFACES).is_file()
