@@ -1,8 +1,7 @@
 """Fixtures of every test: its own DDS domain, discovery kept local (loopback UDP, no shared
-memory), nothing of rclpy left
-behind (nodes, contexts, DDS threads), Fast DDS's abandoned shared memory cleaned, the
-rclpy tier in child processes, tiers enforced, and a crash while the interpreter exits
-printed with its stacks."""
+memory), nothing of rclpy left behind (nodes, contexts, DDS threads), Fast DDS's abandoned
+shared memory cleaned, the rclpy tier in child processes, tiers enforced, and a crash while
+the interpreter exits printed with its stacks."""
 
 import contextlib
 import faulthandler

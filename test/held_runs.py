@@ -60,6 +60,22 @@ def held_after_restarts(clock_log: Path, hold_at_tti: int, restarts: int) -> boo
     return len(parts) == restarts + 1 and f'{HELD_LINE} {hold_at_tti} ' in parts[-1]
 
 
+def kill_held_and_release(run, clock_log: Path, hold_at_tti: int, pid: int, domain_id: int,
+                          timeout_s: float = 300.0) -> None:
+    """SIGKILL ``pid`` of the held ``run`` (run_all.sh --respawn) once its first graph holds
+    before ``hold_at_tti``; once the respawned graph (whose target restarts with the same
+    hold) holds there too, release it. AssertionError if the run ends before either."""
+    import os
+    import signal
+    for restarts in (0, 1):
+        assert wait_for(lambda r=restarts: held_after_restarts(clock_log, hold_at_tti, r),
+                        run, f'the hold of graph {restarts}', timeout_s), \
+            f'the run ended before graph {restarts} held before TTI {hold_at_tti}'
+        if restarts == 0:
+            os.kill(pid, signal.SIGKILL)
+    release(domain_id, timeout_s)
+
+
 def set_parameter(domain_id: int, node_name: str, name: str, value,
                   timeout_s: float = 120.0) -> None:
     """Set ``name`` of the node ``node_name`` (e.g. '/target') as ``ros2 param set`` would,

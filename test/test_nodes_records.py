@@ -5,14 +5,11 @@ in-process (resume_from a cut and a complete file) and under run_all.sh's superv
 SIGKILL mid-run, the graph respawned)."""
 
 import json
-import os
 from pathlib import Path
-import signal
 import subprocess
 
-from held_runs import held_after_restarts
 from held_runs import held_params
-from held_runs import release
+from held_runs import kill_held_and_release
 from held_runs import wait_for
 import procs
 import pytest
@@ -120,12 +117,8 @@ def test_run_all_resumes_the_compact_record_byte_for_byte(tmp_path, ros_domain_i
         assert wait_for(lambda: path.exists() and path.stat().st_size >= full, run,
                         f'{KILL_AT_TTI} records in {path}'), procs.finish(run, 60)
         assert path.stat().st_size == full  # held: not one record more
-        assert wait_for(lambda: held_after_restarts(clock_log, KILL_AT_TTI, 0), run,
-                        'the hold'), procs.finish(run, 60)
-        os.kill(pids(out)['channel'], signal.SIGKILL)
-        assert wait_for(lambda: held_after_restarts(clock_log, KILL_AT_TTI, 1), run,
-                        'the respawned graph held'), procs.finish(run, 60)
-        release(ros_domain_id)
+        kill_held_and_release(run, clock_log, KILL_AT_TTI, pids(out)['channel'],
+                              ros_domain_id)
         stdout, _ = procs.finish(run, 300, 'the killed run')
     finally:
         procs.cleanup(run)

@@ -6,14 +6,13 @@ target and BS), an intruder is named and stops the run."""
 import json
 import os
 from pathlib import Path
-import signal
 import subprocess
 import sys
 import time
 
-from held_runs import held_after_restarts
 from held_runs import HELD_LINE
 from held_runs import held_params
+from held_runs import kill_held_and_release
 from held_runs import set_parameter
 from held_runs import wait_for
 from held_runs import wait_for_text
@@ -217,13 +216,9 @@ def test_a_killed_fleet_process_is_respawned_and_the_records_are_the_same(
                       cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     clock_log = tmp_path / 'sim_clock.log'
     try:
-        assert wait_for(lambda: held_after_restarts(clock_log, KILL_AT_TTI, 0), run,
-                        'the hold', 300), 'the run ended before its hold'
         _wait_for_ttis(tmp_path, run, KILL_AT_TTI)
-        os.kill(_first_pids(tmp_path)[role], signal.SIGKILL)
-        assert wait_for(lambda: held_after_restarts(clock_log, KILL_AT_TTI, 1), run,
-                        'the respawned graph held', 300), 'the run ended before the respawn'
-        set_parameter(ros_domain_id, '/target', 'hold_at_tti', -1)
+        kill_held_and_release(run, clock_log, KILL_AT_TTI, _first_pids(tmp_path)[role],
+                              ros_domain_id)
         out, _ = procs.finish(run, 420)
     finally:
         procs.stop(run, 60)
