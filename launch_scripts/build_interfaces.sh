@@ -72,9 +72,10 @@ fi
 tools=(cmake make c++)
 [[ -n $ws ]] && tools+=("$venv/bin/colcon")
 for tool in "${tools[@]}"; do
-  command -v $tool >/dev/null || {
+  command -v "$tool" >/dev/null || {
     echo "build_interfaces: '$tool' not found; $pkg needs cmake, make and a C++ compiler" \
-         "(Debian: apt-get install cmake g++)" >&2; exit 1; }
+         "(Debian: apt-get install cmake g++)${ws:+ and colcon in the venv (requirements.txt)}" \
+         >&2; exit 1; }
 done
 
 # a package that is not ours: the fix of the wheels' exported include directories comes in
