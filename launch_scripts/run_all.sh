@@ -264,25 +264,31 @@ if [[ -n $namespace ]]; then
 fi
 
 declare -A pid_of=()
-# a tenth of a second; a Ctrl-C kills the sleep (it is in the terminal's process group), which
-# must not end the script under set -e in the middle of its orderly stop
-nap() { sleep 0.1 || true; }
+# A tenth of a second, waited in this shell itself: `read -t` on a pipe that never delivers
+# (nap_fd, opened once here). The waits of the run and of its stop start no child process,
+# because a signal that reaches bash while it waits for a child can be lost: a command
+# substitution's forked shell may take a Ctrl-C for itself, and a child that exits normally
+# after a SIGINT counts as one that handled it (a rehearsal under load lost a second Ctrl-C
+# 4 times in 43 while this script waited in `$(seq ...)` and `sleep 0.1`). In `read -t` a
+# trapped signal runs its trap at once.
+exec {nap_fd}<> <(:)
+nap() { read -r -t 0.1 -u "$nap_fd" _nap_line || true; }
 # Stop the observers: viz at once, the recorder after up to $1 s in which it drains its queue
 # and exits by itself (it closes the bag once the run is over and its topics are quiet);
 # with SIGTERM: rclpy handles it, and unlike SIGINT it is not ignored by background jobs of
 # a non-interactive shell; SIGKILL after $2 s (default 30). Returns non-zero if one did not
 # stop cleanly.
 stop_observers() {
-  local rc=0 name drain_s=${1:-0} term_s=${2:-30}
+  local rc=0 name i drain_s=${1:-0} term_s=${2:-30}
   for name in viz recorder; do
     local pid=${pid_of[$name]:-}
-    [[ -n $pid ]] && kill -0 "$pid" 2>/dev/null || continue
+    [[ -n $pid ]] || continue
     if [[ $name == recorder ]]; then
-      for _ in $(seq $((drain_s * 10))); do kill -0 "$pid" 2>/dev/null || break; nap; done
+      for ((i = 0; i < drain_s * 10; i++)); do running "$pid" || break; nap; done
     fi
-    kill -TERM "$pid" 2>/dev/null || true
-    for _ in $(seq $((term_s * 10))); do kill -0 "$pid" 2>/dev/null || break; nap; done
-    if kill -0 "$pid" 2>/dev/null; then
+    running "$pid" && { kill -TERM "$pid" 2>/dev/null || true; }
+    for ((i = 0; i < term_s * 10; i++)); do running "$pid" || break; nap; done
+    if running "$pid"; then
       kill -KILL "$pid" 2>/dev/null || true; rc=1
     fi
     local code=0; wait "$pid" || code=$?
@@ -299,23 +305,26 @@ running() {
   stat=${stat##*) }
   [[ ${stat%% *} =~ ^[RSDTt]$ ]]
 }
-# The nodes of the pids file (the supervisor's, respawns included) that are still running;
-# a pid counts only if it is still a node of this run's binaries (the pid of an exited node
-# may have been reused) and not a zombie (dead, waiting for its parent to reap it).
+# The nodes of the pids file (the supervisor's, respawns included) that are still running,
+# into the array nodes_running (builtins only, no subshell: see nap); a pid counts only if it
+# is still a node of this run's binaries (the pid of an exited node may have been reused) and
+# not a zombie (dead, waiting for its parent to reap it).
 running_nodes() {
+  nodes_running=()
   [[ -f $output_dir/pids ]] || return 0
-  local role pid cmdline
+  local role pid argv
   while read -r role pid; do
     [[ $role == recorder || $role == viz || -z $pid ]] && continue
     running "$pid" || continue
-    cmdline=$(tr '\0' ' ' <"/proc/$pid/cmdline" 2>/dev/null) || continue
-    [[ $cmdline == *"$bin_dir/"* || $cmdline == *uav_goal_comm* ]] && echo "$pid"
+    { mapfile -d '' -t argv <"/proc/$pid/cmdline"; } 2>/dev/null || continue
+    [[ "${argv[*]}" == *"$bin_dir/"* || "${argv[*]}" == *uav_goal_comm* ]] &&
+      nodes_running+=("$pid")
   done <"$output_dir/pids"
 }
 # Up to $1 tenths of a second until none of the pids $2... is running (or a zombie).
 await_gone() {
-  local tenths=$1; shift
-  for _ in $(seq "$tenths"); do
+  local tenths=$1 i; shift
+  for ((i = 0; i < tenths; i++)); do
     local any=0 pid
     for pid in "$@"; do
       running "$pid" && any=1
@@ -329,7 +338,8 @@ await_gone() {
 # (SIGINT, the nodes' orderly stop; SIGKILL after 10 s), so no node outlives run_all.sh.
 stop_nodes_here() {
   local left=()
-  mapfile -t left < <(running_nodes)
+  running_nodes
+  left=("${nodes_running[@]}")
   [[ ${#left[@]} -gt 0 ]] || return 0
   stopped_here+=("${left[@]}")
   echo "run_all: stopping node process(es) ${left[*]} here (SIGINT)" >&2
@@ -339,7 +349,7 @@ stop_nodes_here() {
   kill -KILL "${left[@]}" 2>/dev/null || true
   await_gone 100 "${left[@]}" || true
 }
-stopping='' stopped_here=()
+stopping='' stopped_here=() nodes_running=()
 # A further signal (a second Ctrl-C) during the orderly stop is noted, not obeyed: the
 # supervisor and the nodes finish their stop (metrics writes the partial summary)
 note_further_signals() {
@@ -351,7 +361,7 @@ cleanup() {
   local alive=()
   for node in "${!pid_of[@]}"; do  # the simulation first; the observers after it
     [[ $node == recorder || $node == viz ]] && continue
-    kill -0 "${pid_of[$node]}" 2>/dev/null && alive+=("${pid_of[$node]}")
+    running "${pid_of[$node]}" && alive+=("${pid_of[$node]}")
   done
   if [[ ${#alive[@]} -gt 0 ]]; then
     kill -INT "${alive[@]}" 2>/dev/null || true
@@ -369,7 +379,8 @@ cleanup() {
   stop_nodes_here
   # and until the nodes stopped here are gone, zombies too (their parent, the supervisor,
   # is gone: the init process reaps them)
-  for _ in $(seq 100); do
+  local i
+  for ((i = 0; i < 100; i++)); do
     local any=0 pid
     for pid in "${stopped_here[@]}"; do [[ -e /proc/$pid ]] && any=1; done
     [[ $any == 0 ]] && break
@@ -412,13 +423,13 @@ elif [[ $record == 1 ]]; then  # every publisher waits for it (extra_subscribers
   # with respawn an aborted run may be resumed: the recorder goes on until it finishes
   [[ $respawn == 1 ]] && rec_extra+=(-p stop_after_abort:=false)
   "$bin_dir/recorder" "${ros_args[@]}" -p "bag_dir:=$output_dir/bag" "${rec_extra[@]}" \
-    >"$output_dir/recorder.log" 2>&1 &
+    >"$output_dir/recorder.log" 2>&1 {nap_fd}<&- &
   pid_of[recorder]=$! recording=1
   echo "recorder ${pid_of[recorder]}" >>"$output_dir/pids"
 fi
 # viz: an observer, stopped with the recorder; the pose publishers wait for it
 if [[ $viz == 1 && $observers_here == 1 ]]; then
-  "$bin_dir/viz" "${ros_args[@]}" >"$output_dir/viz.log" 2>&1 &
+  "$bin_dir/viz" "${ros_args[@]}" >"$output_dir/viz.log" 2>&1 {nap_fd}<&- &
   pid_of[viz]=$!
   echo "viz ${pid_of[viz]}" >>"$output_dir/pids"
 fi
@@ -428,12 +439,23 @@ supervise=(--output-dir "$output_dir" --bin-dir "$bin_dir" --grace "$grace_s"
            --nodes "$(IFS=,; echo "${nodes[*]}")" --max-restarts "$max_restarts")
 [[ $respawn == 1 ]] || supervise+=(--no-respawn)
 [[ $fleet_graph == 1 ]] && supervise+=(--fleet)
-"$python" -m uav_goal_comm.runtime.supervisor "${supervise[@]}" -- "${ros_args[@]}" &
+"$python" -m uav_goal_comm.runtime.supervisor "${supervise[@]}" -- "${ros_args[@]}" {nap_fd}<&- &
 pid_of[supervisor]=$!
+# Whether the recorder said it is recording (its log, read with builtins: see nap)
+recorder_up() {
+  local line
+  while IFS= read -r line; do
+    [[ $line =~ recording\ .*\ topics ]] && return 0
+  done <"$output_dir/recorder.log"
+  return 1
+}
+recorder_seen=0
+[[ -n ${pid_of[recorder]:-} ]] || recorder_seen=1
 start=$SECONDS
-while kill -0 "${pid_of[supervisor]}" 2>/dev/null; do
-  if [[ -n ${pid_of[recorder]:-} ]] && ! grep -q 'recording .* topics' "$output_dir/recorder.log" &&
-     ! kill -0 "${pid_of[recorder]}" 2>/dev/null; then
+while running "${pid_of[supervisor]}"; do
+  [[ $recorder_seen == 0 ]] && recorder_up && recorder_seen=1
+  if [[ $recorder_seen == 0 ]] && ! running "${pid_of[recorder]}" &&
+     ! recorder_up; then
     echo "run_all: the recorder failed to start; $output_dir/recorder.log:" >&2
     tail -n 15 "$output_dir/recorder.log" >&2
     cleanup

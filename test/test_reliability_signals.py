@@ -62,12 +62,17 @@ def _records(out: Path) -> int:
     return sum(1 for line in path.read_text().splitlines() if line.endswith('}'))
 
 
-def _wait_for(what: str, condition, procs_=(), timeout_s: float = 120.0) -> None:
+def _wait_for(what: str, condition, procs_=(), timeout_s: float = 120.0,
+              log: Path | None = None) -> None:
+    """Poll ``condition`` until it holds; fail if one of ``procs_`` exits first (with the
+    tail of ``log``, run_all.sh's output, in the message)."""
     deadline = time.monotonic() + timeout_s
     while not condition():
+        tail = '' if log is None else '\n' + log.read_text()[-3000:]
         for proc in procs_:
-            assert proc.poll() is None, f'{proc.args[:3]} exited ({proc.returncode}) before {what}'
-        assert time.monotonic() < deadline, f'no {what} within {timeout_s} s'
+            assert proc.poll() is None, \
+                f'{proc.args[:3]} exited ({proc.returncode}) before {what}{tail}'
+        assert time.monotonic() < deadline, f'no {what} within {timeout_s} s{tail}'
         time.sleep(0.05)
 
 
@@ -117,10 +122,10 @@ def test_ctrl_c_in_a_terminal_keeps_the_partial_summary(tmp_path, ros_domain_id,
         os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole foreground group
         if presses == 2:  # again, once run_all.sh has begun its orderly stop
             _wait_for('orderly stop', lambda: 'interrupted by SIGINT' in log.read_text(),
-                      [proc])
+                      [proc], log=log)
             os.killpg(proc.pid, signal.SIGINT)
             _wait_for('the second press noted', lambda: 'already stopping' in log.read_text(),
-                      [proc])
+                      [proc], log=log)
             os.kill(supervisor, signal.SIGCONT)  # its stop goes on, with the signals it got
         procs.finish(proc, 120, 'run_all.sh after Ctrl-C')
     finally:
