@@ -24,14 +24,51 @@ def _env():
     return dict(os.environ, COLUMNS='200')
 
 
+#: every sub-command's `--help` in a child of its own (os.fork) of one Python that imported
+#: torch and numpy first: each child imports only its own sub-command's modules, as the
+#: console script does, without paying torch's ~2.5 CPU s once per sub-command (a Python
+#: per sub-command cost 20 CPU s). Prints {name: [exit code, stdout, stderr]} as JSON.
+HELP_EACH = r'''
+import contextlib, io, json, os, sys, traceback
+import numpy, torch  # third-party, shared by the children
+from uav_goal_comm.cli import SUBCOMMANDS, main
+results = {}
+for name in SUBCOMMANDS:
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        os.close(read_end)
+        out, err, code = io.StringIO(), io.StringIO(), 0
+        try:
+            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+                main([name, '--help'])
+        except SystemExit as exc:
+            code = exc.code or 0
+        except BaseException:
+            err.write(traceback.format_exc())
+            code = 1
+        with os.fdopen(write_end, 'w') as f:
+            json.dump([code, out.getvalue(), err.getvalue()], f)
+        os._exit(0)
+    os.close(write_end)
+    with os.fdopen(read_end) as f:
+        results[name] = json.load(f)
+    os.waitpid(pid, 0)
+json.dump(results, sys.stdout)
+'''
+
+
 def test_top_level_and_every_subcommand_help_print_without_a_traceback():
-    commands = [[]] + [[name] for name in SUBCOMMANDS]
-    runs = [(cmd, subprocess.Popen([str(CLI), *cmd, '--help'], stdout=subprocess.PIPE,
-                                   stderr=subprocess.PIPE, text=True, env=_env()))
-            for cmd in commands]
-    for cmd, proc in runs:
-        out, err = proc.communicate(timeout=900)  # generous: a loaded machine
-        assert proc.returncode == 0, (cmd, err)
+    top = subprocess.run([str(CLI), '--help'], capture_output=True, text=True, env=_env(),
+                         timeout=900)  # generous: a loaded machine
+    each = subprocess.run([sys.executable, '-c', HELP_EACH], capture_output=True, text=True,
+                          env=_env(), timeout=900)
+    assert each.returncode == 0, each.stderr
+    runs = {(): (top.returncode, top.stdout, top.stderr)}
+    runs.update({(name,): tuple(r) for name, r in json.loads(each.stdout).items()})
+    assert set(runs) == {()} | {(name,) for name in SUBCOMMANDS}
+    for cmd, (code, out, err) in runs.items():
+        assert code == 0, (cmd, err)
         assert 'Traceback' not in err, (cmd, err)
         assert out.startswith('usage: uav-goal-comm'), (cmd, out)
         if not cmd:
@@ -47,7 +84,7 @@ def test_reproduce_quick_runs_with_its_progress_bar(tmp_path):
     # the quick profile sets eval_interval = 0: the log rows carry no eval/success. The bar
     # is drawn by in-process training, `--workers 1` (on Ray, the default, each finished
     # task prints a line instead)
-    proc = subprocess.run([str(CLI), 'reproduce', '--profile', 'quick', '--episodes', '6',
+    proc = subprocess.run([str(CLI), 'reproduce', '--profile', 'quick', '--episodes', '2',
                            '--d-th', '2', '--no-plot', '--workers', '1',
                            '--out-dir', str(tmp_path)] + TINY,
                           capture_output=True, text=True, timeout=900, env=_env())
@@ -57,7 +94,7 @@ def test_reproduce_quick_runs_with_its_progress_bar(tmp_path):
     assert proc.stderr.count('DeepP d_th=2') >= 2 and 'eps=' in proc.stderr
     assert 'success=' not in proc.stderr
     table = json.loads((tmp_path / 'table.json').read_text())
-    assert table['dqn_config']['eval_interval'] == 0 and table['episodes'] == 6
+    assert table['dqn_config']['eval_interval'] == 0 and table['episodes'] == 2
 
 
 @pytest.mark.parametrize('old, new', [

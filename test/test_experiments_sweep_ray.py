@@ -134,7 +134,7 @@ TINY = ['--dqn', 'total_updates=40', '--dqn', 'learning_starts=64', '--dqn', 'nu
 def test_reproduce_on_ray_equals_in_process(ray_session, tmp_path, capsys):
     """Per-threshold agents: 4 trainings and 7 evaluations as Ray tasks, same table."""
     from uav_goal_comm.cli import main
-    common = ['reproduce', '--profile', 'quick', '--agents', 'per_threshold', '--episodes', '6',
+    common = ['reproduce', '--profile', 'quick', '--agents', 'per_threshold', '--episodes', '2',
               '--d-th', '1', '2', '--no-plot'] + TINY
     assert main(common + ['--workers', '1', '--out-dir', str(tmp_path / 'w1'),
                           '--no-progress']) == 0
@@ -146,6 +146,8 @@ def test_reproduce_on_ray_equals_in_process(ray_session, tmp_path, capsys):
     assert w1['curves'] == w2['curves']
     for name in ('deepp_learned_dth1.pt', 'deepp_kmax1_dth2.pt', 'deepp_kmax1_dth2.csv'):
         assert (tmp_path / 'w2' / 'checkpoints' / name).is_file()
+    # --no-plot: no PNG at all, the training curves' neither
+    assert list((tmp_path / 'w2').rglob('*.png')) == []
     # the cache works as before: nothing is trained again
     assert main(common + ['--workers', '2', '--out-dir', str(tmp_path / 'w2')]) == 0
     out, err = capsys.readouterr()

@@ -43,7 +43,7 @@ def test_evaluate_names_a_corrupt_checkpoint(tmp_path, capsys):
 
 @pytest.mark.slow  # trains every curve of Fig. 2 (quick profile)
 def test_reproduce_quick_writes_table_and_figure_then_reuses_checkpoints(tmp_path, capsys):
-    args = ['reproduce', '--profile', 'quick', '--episodes', '8', '--d-th', '1', '2',
+    args = ['reproduce', '--profile', 'quick', '--episodes', '3', '--d-th', '1', '2',
             '--out-dir', str(tmp_path), '--no-progress', '--workers', '1'] + TINY
     assert main(args) == 0
     out = capsys.readouterr().out
@@ -53,9 +53,11 @@ def test_reproduce_quick_writes_table_and_figure_then_reuses_checkpoints(tmp_pat
                                     'best_classical_kmax1', 'best_classical_kmax_limit',
                                     'deepp_kmax1', 'deepp_learned', 'velocity_oracle'}
     assert table['curves']['best_classical_kmax1']['specs'][0]['k_max'] == 1
-    assert table['thresholds_m'] == [1.0, 2.0] and table['episodes'] == 8
+    assert table['thresholds_m'] == [1.0, 2.0] and table['episodes'] == 3
     assert table['train_seed'] != table['evaluation_seed']
     assert (tmp_path / 'fig2.png').stat().st_size > 1000
+    # and each trained agent's training curves beside its checkpoint and CSV log
+    assert (tmp_path / 'checkpoints' / 'deepp_learned_dth2.png').stat().st_size > 1000
     rows = (tmp_path / 'table.csv').read_text().splitlines()
     assert rows[0].startswith('curve,d_th_m,success_mean,success_ci95') and len(rows) == 15
     assert main(args) == 0

@@ -86,7 +86,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--out-dir', type=Path, default=None,
                         help='default results/reproduce/<profile>')
     parser.add_argument('--retrain', action='store_true', help='ignore cached checkpoints')
-    parser.add_argument('--no-plot', action='store_true')
+    parser.add_argument('--no-plot', action='store_true',
+                        help='write no PNG: neither fig2.png nor the training curves of each '
+                        'agent trained (its CSV and TensorBoard logs are written)')
     parser.add_argument('--no-progress', action='store_true')
     add_dqn_arguments(parser)
     add_sweep_arguments(parser)
@@ -121,7 +123,8 @@ def run(args: argparse.Namespace) -> int:
     k_limit = scenario.k_cap
     rows, train_wall = compute_curves(scenario, config, thresholds, agents, args.train_seed,
                                       episodes, ckpt_dir, args.retrain, not args.no_progress,
-                                      workers=args.workers, ray_address=args.ray_address)
+                                      workers=args.workers, ray_address=args.ray_address,
+                                      plot_logs=not args.no_plot)
 
     table = _table(rows, thresholds, scenario, config, args, episodes, agents, k_limit)
     table['train_wall_s'] = train_wall
@@ -155,8 +158,8 @@ class CurveJob:
 
 def compute_curves(scenario, config, thresholds, agents: str, train_seed: int, episodes: int,
                    ckpt_dir: Path, retrain: bool = False, progress: bool = False, *,
-                   workers: int | None = 1, ray_address: str | None = None
-                   ) -> tuple[dict, dict]:
+                   workers: int | None = 1, ray_address: str | None = None,
+                   plot_logs: bool = True) -> tuple[dict, dict]:
     """Every curve of Fig. 2 -> ({curve: {success_mean, success_ci95, ...}}, train wall s).
 
     DeepP agents are trained (``train_seed``) or reused from ``ckpt_dir``; every curve is
@@ -164,19 +167,21 @@ def compute_curves(scenario, config, thresholds, agents: str, train_seed: int, e
     K_max = 1 agent acts in the full scenario's env, whose channel draws K_cap repetitions
     per TTI whatever K_max is asked, so it sees the very draws the other curves see).
     Each training and each evaluation is a task of the sweep engine (``workers``,
-    ``ray_address``: see :func:`uav_goal_comm.experiments.sweep.engine.run_tasks`).
+    ``ray_address``: see :func:`uav_goal_comm.experiments.sweep.engine.run_tasks`);
+    ``plot_logs``: also the PNG of each trained agent's curves (matplotlib: ~1.5 CPU s each).
     """
     job = CurveJob(scenario, config, tuple(thresholds), agents, train_seed, episodes,
                    Path(ckpt_dir), retrain)
     rows, train_wall = compute_curves_many([job], progress, workers=workers,
-                                           ray_address=ray_address)[0]
+                                           ray_address=ray_address, plot_logs=plot_logs)[0]
     rows.update(_best_classical_curves(scenario, thresholds, agents, episodes,
                                        Path(ckpt_dir).parent / 'front'))
     return rows, train_wall
 
 
 def compute_curves_many(jobs, progress: bool = False, *, workers: int | None = 1,
-                        ray_address: str | None = None) -> list[tuple[dict, dict]]:
+                        ray_address: str | None = None, plot_logs: bool = True
+                        ) -> list[tuple[dict, dict]]:
     """:func:`compute_curves` for several jobs in one sweep: two rounds of tasks.
 
     Round 1: the trainings of every agent not in the cache (longest first: learned K_max,
@@ -226,7 +231,8 @@ def compute_curves_many(jobs, progress: bool = False, *, workers: int | None = 1
                 result = done[key]
                 result.save(path, command=command_line())
                 write_run_log(path.with_suffix('.csv'), result.history,
-                              f'{path.stem}: d_th = {d_th:g} m, seed {job.train_seed}')
+                              f'{path.stem}: d_th = {d_th:g} m, seed {job.train_seed}',
+                              plot=plot_logs)
                 train_wall[n][f'{variant}@{d_th:g}'] = round(result.wall_s, 2)
                 print(f'  trained {path.name}: {result.wall_s:.1f} s')
                 policy = result.policy()
@@ -273,16 +279,18 @@ def evaluate_curve(policy, scenario, episodes: int, thresholds) -> dict:
     return _curve(evaluate_policy(policy, scenario, episodes, list(thresholds)))
 
 
-def write_run_log(path: Path, history: list, title: str) -> None:
+def write_run_log(path: Path, history: list, title: str, plot: bool = True) -> None:
     """The log a training run writes with ``log_csv`` (CSV, TensorBoard events, PNG of the
-    curves: ``rl/run_log.py``), written by the driver from the run's history."""
+    curves unless ``plot`` is false: ``rl/run_log.py``), written by the driver from the
+    run's history."""
     log = RunLog(path, LOG_FIELDS, title=title)
     try:
         for row in history:
             log.write(row)
     finally:
         log.close()
-    log.plot()
+    if plot:
+        log.plot()
 
 
 def _best_classical_curves(scenario, thresholds, agents: str, episodes: int,
