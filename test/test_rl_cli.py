@@ -69,12 +69,16 @@ def test_sensitivity_sweeps_one_key_and_writes_json(tmp_path, capsys):
     # --workers 1: in this process (the default starts a local Ray cluster; the Ray path's
     # equality with this one is test_experiments_sweep_ray.py's, in the slow tier)
     assert main(['sensitivity', '--values', 'urban', 'suburban', '--episodes', '6',
-                 '--workers', '1', '--out-dir', str(tmp_path)] + TINY) == 0
+                 '--workers', '1', '--no-plot', '--out-dir', str(tmp_path)] + TINY) == 0
     out = capsys.readouterr().out
     assert 'channel.environment=urban' in out and 'channel.environment=suburban' in out
     data = json.loads((tmp_path / 'sensitivity.json').read_text())
     assert [r['value'] for r in data['rows']] == ['urban', 'suburban']
     assert all(r['ratio_deepp_learned'] > 0 for r in data['rows'])
+    # each agent's checkpoint and CSV log, and with --no-plot no PNG of its curves
+    agent = tmp_path / 'channel.environment' / 'urban' / 'deepp_learned_dth2.pt'
+    assert agent.is_file() and agent.with_suffix('.csv').is_file()
+    assert list(tmp_path.rglob('*.png')) == []
 
 
 def test_bench_train_throughput_writes_json(tmp_path, capsys):

@@ -128,7 +128,8 @@ def test_run_all_nodes_names_an_unknown_node():
 
 TINY = ['--dqn', 'total_updates=40', '--dqn', 'learning_starts=64', '--dqn', 'num_envs=16',
         '--dqn', 'hidden_sizes=[16, 16]', '--dqn', 'batch_size=16']
-SENSITIVITY = ['sensitivity', '--values', 'urban', 'suburban', '--episodes', '20'] + TINY
+SENSITIVITY = ['sensitivity', '--values', 'urban', 'suburban', '--episodes', '20',
+               '--no-plot'] + TINY
 RAY_PORT = 6380
 #: the nodes' own ports (inside fresh namespaces every port is free)
 NODE_PORTS = [20001, 20002, 20003, 20004, 20005, 20006]

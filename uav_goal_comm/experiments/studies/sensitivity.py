@@ -50,6 +50,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         'value instead of training new agents (repeatable), e.g. the shipped '
                         'uav_goal_comm/data/deepp_default.pt')
     parser.add_argument('--no-progress', action='store_true')
+    parser.add_argument('--no-plot', action='store_true',
+                        help='write no PNG of the training curves of each agent trained (its '
+                        'CSV and TensorBoard logs are written)')
     add_dqn_arguments(parser)
     add_sweep_arguments(parser)
     add_scenario_arguments(parser)
@@ -134,7 +137,7 @@ def _trained_agents(args, base, config, scenarios) -> list[dict]:
                      prefix=f'{args.key}={text}: ')
             for text, _, scenario in scenarios]
     results = compute_curves_many(jobs, not args.no_progress, workers=args.workers,
-                                  ray_address=args.ray_address)
+                                  ray_address=args.ray_address, plot_logs=not args.no_plot)
     for (text, value, _), (curves, _) in zip(scenarios, results):
         p1 = curves['p_controller_kmax1']['success_mean'][0]
         row = {'value': value, **{f'{n}_success': c['success_mean'][0]
