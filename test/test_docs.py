@@ -84,9 +84,10 @@ def known():
                                                     path.read_text(encoding='utf-8'))}
     modules = {m: _module_options(m) for m in sorted(named)}
     ours = set().union(*commands.values(), *scripts.values(), *modules.values())
-    parameters = reference.node_parameters()
+    parameters = [*reference.node_parameters().values(),
+                  *reference.node_parameters(fleet_graph=True).values()]
     return {'commands': commands, 'scripts': scripts, 'ours': ours, 'modules': modules,
-            'parameters': {name for rows in parameters.values() for name, *_ in rows},
+            'parameters': {name for rows in parameters for name, *_ in rows},
             'config': set(reference.config_keys())}
 
 

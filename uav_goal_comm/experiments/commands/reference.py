@@ -198,25 +198,34 @@ def fleet_topics() -> dict:
 RCLPY_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 
 
-def node_parameters() -> dict[str, list[tuple[str, str, str, bool]]]:
-    """Node name -> [(parameter, default, description, read_only)], from the nodes."""
+def node_parameters(fleet_graph: bool = False) -> dict[str, list[tuple[str, str, str, bool]]]:
+    """Node name -> [(parameter, default, description, read_only)], from the nodes: those of
+    the one-UAV graph, or with ``fleet_graph`` the fleet graph's processes (nodes/fleet.py,
+    which take the same node names)."""
     import rclpy
 
-    from uav_goal_comm.nodes.bs_agent import BsAgentNode
-    from uav_goal_comm.nodes.channel import ChannelNode
-    from uav_goal_comm.nodes.metrics import MetricsNode
-    from uav_goal_comm.nodes.recorder import Recorder
-    from uav_goal_comm.nodes.sim_clock import SimClockNode
-    from uav_goal_comm.nodes.target import TargetNode
-    from uav_goal_comm.nodes.uav import UavNode
-    from uav_goal_comm.nodes.viz import Viz
-    classes = (SimClockNode, BsAgentNode, ChannelNode, UavNode, TargetNode, MetricsNode,
-               Recorder, Viz)
+    if fleet_graph:
+        from uav_goal_comm.nodes.fleet import HOSTS
+        classes = tuple(HOSTS.values())
+    else:
+        from uav_goal_comm.nodes.bs_agent import BsAgentNode
+        from uav_goal_comm.nodes.channel import ChannelNode
+        from uav_goal_comm.nodes.metrics import MetricsNode
+        from uav_goal_comm.nodes.recorder import Recorder
+        from uav_goal_comm.nodes.sim_clock import SimClockNode
+        from uav_goal_comm.nodes.target import TargetNode
+        from uav_goal_comm.nodes.uav import UavNode
+        from uav_goal_comm.nodes.viz import Viz
+        classes = (SimClockNode, BsAgentNode, ChannelNode, UavNode, TargetNode, MetricsNode,
+                   Recorder, Viz)
     from rclpy.parameter import Parameter
+
+    from uav_goal_comm.nodes.executors import tear_down
     context = rclpy.Context()
     # a domain of its own: the nodes are built, never spun
     rclpy.init(context=context, domain_id=231)
     out = {}
+    built = []  # every node made, a fleet process's hosted nodes too
     scratch = tempfile.TemporaryDirectory()
     #: parameters a node cannot start without: a stand-in value, shown as required
     required = {'recorder': {'bag_dir': scratch.name}}
@@ -225,22 +234,20 @@ def node_parameters() -> dict[str, list[tuple[str, str, str, bool]]]:
             given = required.get(cls.role, {})
             node = cls(context=context,
                        parameter_overrides=[Parameter(k, value=v) for k, v in given.items()])
-            try:
-                rows = []
-                for name in sorted(node._parameters):
-                    if name in RCLPY_PARAMETERS:
-                        continue
-                    descriptor = node.describe_parameters([name])[0]
-                    value = node.get_parameter(name).value
-                    shown = list(value) if isinstance(value, (list, tuple)) or \
-                        type(value).__name__ == 'array' else value
-                    default = '(required)' if name in given else repr(shown)
-                    rows.append((name, default, descriptor.description, descriptor.read_only))
-                out[node.get_name()] = rows
-            finally:
-                node.destroy_node()
+            built += [node, *getattr(node, 'hosted_nodes', ())]
+            rows = []
+            for name in sorted(node._parameters):
+                if name in RCLPY_PARAMETERS:
+                    continue
+                descriptor = node.describe_parameters([name])[0]
+                value = node.get_parameter(name).value
+                shown = list(value) if isinstance(value, (list, tuple)) or \
+                    type(value).__name__ == 'array' else value
+                default = '(required)' if name in given else repr(shown)
+                rows.append((name, default, descriptor.description, descriptor.read_only))
+            out[node.get_name()] = rows
     finally:
-        context.try_shutdown()
+        tear_down(None, built, context)
         scratch.cleanup()
     return out
 
@@ -250,8 +257,20 @@ def parameters_page() -> str:
              'Every parameter each node declares, its default and what it does; `read-only` '
              'ones are refused by `ros2 param set` (read once at start). The shipped params '
              'file is `config/ros_params.yaml`.', '']
-    for node, rows in node_parameters().items():
-        lines += [f'## `{node}`', '', '| parameter | default | | what it is |',
+    lines += _parameter_tables(node_parameters(), '##')
+    lines += ['## The fleet graph', '',
+              'The processes of the fleet graph (`run_all.sh --uavs M --base-stations N`, '
+              '`nodes/fleet.py`) take the same node names, each hosting the namespaced nodes '
+              'of its kind, and declare these parameters. How it runs: '
+              '[../how-to/fleet.md](../how-to/fleet.md).', '']
+    lines += _parameter_tables(node_parameters(fleet_graph=True), '###', ' (fleet graph)')
+    return '\n'.join(lines)
+
+
+def _parameter_tables(parameters: dict, heading: str, suffix: str = '') -> list[str]:
+    lines = []
+    for node, rows in parameters.items():
+        lines += [f'{heading} `{node}`{suffix}', '', '| parameter | default | | what it is |',
                   '|---|---|---|---|']
         for name, default, description, read_only in rows:
             flag = 'read-only' if read_only else 'writable'
@@ -259,4 +278,4 @@ def parameters_page() -> str:
             shown = default if default == '(required)' else f'`{default}`'
             lines.append(f'| `{name}` | {shown} | {flag} | {text} |')
         lines.append('')
-    return '\n'.join(lines)
+    return lines
