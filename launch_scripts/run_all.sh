@@ -321,18 +321,28 @@ running_nodes() {
       nodes_running+=("$pid")
   done <"$output_dir/pids"
 }
-# Up to $1 tenths of a second until none of the pids $2... is running (or a zombie).
-await_gone() {
-  local tenths=$1 i; shift
+# Whether process $1 exists at all, a zombie included.
+exists() {
+  [[ -e /proc/$1 ]]
+}
+# Up to $1 tenths of a second until none of the pids $3... passes the test $2 (running: gone
+# or a zombie; exists: not even a zombie left).
+await_none() {
+  local tenths=$1 test=$2 i; shift 2
   for ((i = 0; i < tenths; i++)); do
     local any=0 pid
     for pid in "$@"; do
-      running "$pid" && any=1
+      "$test" "$pid" && any=1
     done
     [[ $any == 0 ]] && return 0
     nap
   done
   return 1
+}
+# Up to $1 tenths of a second until none of the pids $2... is running (or a zombie).
+await_gone() {
+  local tenths=$1; shift
+  await_none "$tenths" running "$@"
 }
 # The supervisor did not stop its nodes in time: stop them here the way it would have
 # (SIGINT, the nodes' orderly stop; SIGKILL after 10 s), so no node outlives run_all.sh.
@@ -377,15 +387,9 @@ cleanup() {
   fi
   # (nodes the kernel killed with the supervisor, PR_SET_PDEATHSIG, die asynchronously)
   stop_nodes_here
-  # and until the nodes stopped here are gone, zombies too (their parent, the supervisor,
-  # is gone: the init process reaps them)
-  local i
-  for ((i = 0; i < 100; i++)); do
-    local any=0 pid
-    for pid in "${stopped_here[@]}"; do [[ -e /proc/$pid ]] && any=1; done
-    [[ $any == 0 ]] && break
-    nap
-  done
+  # and up to 10 s until the nodes stopped here are gone, zombies too (their parent, the
+  # supervisor, is gone: the init process reaps them)
+  await_none 100 exists "${stopped_here[@]}" || true
   stop_observers 0 10 || true  # the recorder closes a (partial) bag
   wait 2>/dev/null || true
 }
