@@ -49,31 +49,38 @@ def wait_for_text(path: Path, text: str, proc=None, timeout_s: float = 180.0) ->
                     proc, f'{text!r} in {path}', timeout_s)
 
 
-def held_after_restarts(clock_log: Path, hold_at_tti: int, restarts: int) -> bool:
+def held_after_restarts(clock_log: Path, hold_at_tti: int | None, restarts: int) -> bool:
     """Whether the clock of the graph respawned ``restarts`` times (0: the first graph) said
-    it is held before ``hold_at_tti``. The supervisor appends each respawned clock's log to
-    the same file after its mark (runtime/supervisor.py RESTART_MARK); a hold said before
-    the mark is an earlier graph's, whose target may be dying (a set sent to it is lost)."""
+    it is held before ``hold_at_tti`` (None: before any TTI; a respawned target whose hold
+    lies behind the episode it resumed from holds there). The supervisor appends each
+    respawned clock's log to the same file after its mark (runtime/supervisor.py
+    RESTART_MARK); a hold said before the mark is an earlier graph's, whose target may be
+    dying (a set sent to it is lost)."""
     from uav_goal_comm.runtime.supervisor import RESTART_MARK
     text = clock_log.read_text(errors='replace') if clock_log.exists() else ''
     parts = text.split(f'{RESTART_MARK} ')
-    return len(parts) == restarts + 1 and f'{HELD_LINE} {hold_at_tti} ' in parts[-1]
+    held = HELD_LINE if hold_at_tti is None else f'{HELD_LINE} {hold_at_tti} '
+    return len(parts) == restarts + 1 and held in parts[-1]
 
 
 def kill_held_and_release(run, clock_log: Path, hold_at_tti: int, pid: int, domain_id: int,
-                          timeout_s: float = 300.0) -> None:
+                          timeout_s: float = 300.0) -> float:
     """SIGKILL ``pid`` of the held ``run`` (run_all.sh --respawn) once its first graph holds
     before ``hold_at_tti``; once the respawned graph (whose target restarts with the same
-    hold) holds there too, release it. AssertionError if the run ends before either."""
+    hold) holds there too, release it. Returns the unix time of the kill. AssertionError if
+    the run ends before either hold."""
     import os
     import signal
+    killed_at = None
     for restarts in (0, 1):
         assert wait_for(lambda r=restarts: held_after_restarts(clock_log, hold_at_tti, r),
                         run, f'the hold of graph {restarts}', timeout_s), \
             f'the run ended before graph {restarts} held before TTI {hold_at_tti}'
         if restarts == 0:
             os.kill(pid, signal.SIGKILL)
+            killed_at = time.time()
     release(domain_id, timeout_s)
+    return killed_at
 
 
 def set_parameter(domain_id: int, node_name: str, name: str, value,

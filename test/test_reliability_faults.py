@@ -1,7 +1,8 @@
 """Nothing lost and nothing silent: message accounting with loss detection, and SIGKILL of
 any one node process mid-run without respawn (the clock names it, partial results are written
 and marked incomplete, run_all.sh --no-respawn exits non-zero and stops the rest; with
-respawn, the default: test_reliability_respawn.py)."""
+respawn, the default: test_reliability_respawn.py). The killed runs are held before TTI
+HOLD_AT_TTI (held_runs.py) when the kill comes: still going, not long."""
 
 import json
 import os
@@ -10,6 +11,8 @@ import signal
 import subprocess
 import time
 
+from held_runs import HELD_LINE
+from held_runs import held_params
 import procs
 import pytest
 from run_files import alive
@@ -26,6 +29,8 @@ from uav_goal_comm.nodes.inprocess import run_in_process
 ROOT = Path(__file__).resolve().parents[1]
 OVERRIDES = ['timing.episode_ttis=20']
 ROLES = (protocol.CLOCK,) + protocol.PARTICIPANTS
+#: the killed runs are held before this TTI (and have its records) when the kill comes
+HOLD_AT_TTI = 30
 
 
 @pytest.mark.rclpy
@@ -80,6 +85,10 @@ def test_a_message_lost_inside_the_emulation_fails_the_run_and_names_it(ros_doma
         "messages lost inside the emulation: {'uav/pose -> channel': 1}"]
 
 
+def _text(path):
+    return path.read_text(errors='replace') if path.exists() else ''
+
+
 def _records(out):
     return [json.loads(line) for line in (out / 'ttis.jsonl').read_text().splitlines()
             if line.endswith('}')]
@@ -91,15 +100,20 @@ def _records(out):
 def test_sigkill_of_any_node_mid_run(tmp_path, ros_domain_id, role):
     out = tmp_path / 'run'
     cmd = ['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'), '--domain-id',
-           str(ros_domain_id), '--output-dir', str(out), '--episodes', str(10 ** 6),
-           '--timeout', '200', '--no-respawn'] + [a for o in OVERRIDES for a in ('--set', o)]
+           str(ros_domain_id), '--output-dir', str(out), '--episodes', '3',
+           '--timeout', '200', '--no-respawn', '--params', str(held_params(out, HOLD_AT_TTI))
+           ] + [a for o in OVERRIDES for a in ('--set', o)]
     proc = procs.start(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                        text=True)
     try:
+        # both events: the clock says the run is held, and metrics wrote the TTIs before the
+        # hold (a SIGKILL of metrics keeps only what it wrote)
+        held = f'{HELD_LINE} {HOLD_AT_TTI} '
         deadline = time.monotonic() + 120
-        while not ((out / 'ttis.jsonl').exists() and len(_records(out)) >= 30):
+        while not (held in _text(out / 'sim_clock.log') and
+                   (out / 'ttis.jsonl').exists() and len(_records(out)) >= HOLD_AT_TTI):
             assert proc.poll() is None, procs.finish(proc, 60)
-            assert time.monotonic() < deadline, 'the run did not get going'
+            assert time.monotonic() < deadline, 'the run was not held'
             time.sleep(0.05)
         started = pids(out)
         os.kill(started[role], signal.SIGKILL)
@@ -126,7 +140,7 @@ def test_sigkill_of_any_node_mid_run(tmp_path, ros_domain_id, role):
     if role == 'metrics':
         assert summary['written_by'] == protocol.CLOCK
     records = _records(out)
-    assert len(records) >= 30
+    assert len(records) == HOLD_AT_TTI
     scenario = load_scenario(None, OVERRIDES)
     episodes = len(records) // 20 + 1
     reference = reference_records(scenario, PController(scenario), episodes)

@@ -13,6 +13,8 @@ import signal
 import subprocess
 import time
 
+from held_runs import HELD_LINE
+from held_runs import held_params
 import procs
 import pytest
 import rclpy
@@ -110,17 +112,21 @@ def _records(out):
                                            ('run_all', signal.SIGINT)])
 def test_a_signal_mid_run_leaves_a_summary_marked_incomplete(tmp_path, ros_domain_id, target,
                                                              signum):
+    """The signal comes while the run is held before TTI 30 (held_runs.py): still going,
+    not long; the partial summary holds exactly the 30 TTIs before the hold."""
     out = tmp_path / 'run'
     cmd = ['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'), '--domain-id',
-           str(ros_domain_id), '--output-dir', str(out), '--episodes', str(10 ** 6),
-           '--timeout', '200'] + [a for o in OVERRIDES for a in ('--set', o)]
+           str(ros_domain_id), '--output-dir', str(out), '--episodes', '3',
+           '--timeout', '200', '--params', str(held_params(out, 30))] + \
+        [a for o in OVERRIDES for a in ('--set', o)]
     proc = procs.start(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                        text=True)
     try:
+        clock_log = out / 'sim_clock.log'
         deadline = time.monotonic() + 120
-        while _records(out) < 30:
+        while not (clock_log.exists() and f'{HELD_LINE} 30 ' in clock_log.read_text()):
             assert proc.poll() is None, procs.finish(proc, 60)
-            assert time.monotonic() < deadline, 'the run did not get going'
+            assert time.monotonic() < deadline, 'the run was not held'
             time.sleep(0.05)
         pids = {line.split()[0]: int(line.split()[1])
                 for line in (out / 'pids').read_text().splitlines()}
@@ -134,4 +140,4 @@ def test_a_signal_mid_run_leaves_a_summary_marked_incomplete(tmp_path, ros_domai
     assert summary['complete'] is False and summary['failed'] is True, summary['failure']
     name = signal.Signals(signum).name
     assert any(f'interrupted by {name}' in f for f in summary['failure']), summary['failure']
-    assert summary['ttis'] >= 30 and summary['ttis'] == _records(out)
+    assert summary['ttis'] == 30 == _records(out), summary['ttis']

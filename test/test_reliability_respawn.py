@@ -13,6 +13,12 @@ import subprocess
 import sys
 import time
 
+from held_runs import held_after_restarts
+from held_runs import held_params
+from held_runs import kill_held_and_release
+from held_runs import release
+from held_runs import set_parameter
+from held_runs import wait_for
 import numpy as np
 import procs
 import pytest
@@ -125,12 +131,21 @@ def clean_run(tmp_path_factory):
 @pytest.mark.parametrize('role', ROLES)
 def test_sigkill_of_any_node_at_a_random_tti_resumes_with_identical_records(
         tmp_path, ros_domain_id, clean_run, role):
+    """The run is held before the TTI of the kill (held_runs.py), the respawned graph held
+    there too until the test releases it: still going when the kill comes, not long."""
     rng = np.random.default_rng(ROLES.index(role))
     tti = int(rng.integers(EPISODE_TTIS // 2, EPISODES * EPISODE_TTIS // 2))
     out = tmp_path / 'run'
-    proc = _start(out, ros_domain_id, '--no-record')
-    (_, pid, killed_at), = _kill_at(out, proc, [(role, tti)])
-    stdout, stderr = _finish(proc)
+    proc = _start(out, ros_domain_id, '--no-record', '--params', str(held_params(out, tti)))
+    clock_log = out / 'sim_clock.log'
+    try:
+        assert wait_for(lambda: held_after_restarts(clock_log, tti, 0), proc,
+                        f'the hold before TTI {tti}'), procs.finish(proc, 60)
+        pid = pids(out)[role]
+        killed_at = kill_held_and_release(proc, clock_log, tti, pid, ros_domain_id)
+        stdout, stderr = _finish(proc)
+    finally:
+        procs.cleanup(proc)
     assert proc.returncode == 0, stdout + stderr
     noticed = _noticed(stderr)
     assert [(r, p) for r, p, _, _ in noticed] == [(role, pid)], stderr
@@ -143,7 +158,7 @@ def test_sigkill_of_any_node_at_a_random_tti_resumes_with_identical_records(
     assert restart['roles'] == [role] and restart['pid'] == pid
     # resumed at an episode start, no later than the episode the kill cut
     assert restart['resumed_at_tti'] % EPISODE_TTIS == 0
-    assert restart['resumed_at_tti'] <= _resumed_bound(tti)
+    assert restart['resumed_at_tti'] <= tti
     assert [r for r, p in pids(out).items() if alive(p)] == []
 
 
@@ -152,12 +167,38 @@ def test_sigkill_of_every_node_in_turn_in_one_run_resumes_with_identical_records
         tmp_path, ros_domain_id, clean_run):
     """The kill matrix above in one run (this tier's version of it): a SIGKILL of each role
     in turn, the next once the whole graph was restarted; each death noticed and named, one
-    restart per kill, and the records of the clean run byte for byte."""
+    restart per kill, and the records of the clean run byte for byte. Each kill comes while
+    the run is held before its TTI (held_runs.py): the first hold from the params file;
+    each respawned graph holds where it resumed (the file's hold lies behind it), and the
+    next kill's hold is set on its target then. Still going at every kill, not long."""
     kills = [(role, 100 + 150 * i) for i, role in enumerate(ROLES)]
     out = tmp_path / 'run'
-    proc = _start(out, ros_domain_id, '--no-record', '--max-restarts', str(len(kills)))
-    sent = _kill_at(out, proc, kills)
-    stdout, stderr = _finish(proc)
+    proc = _start(out, ros_domain_id, '--no-record', '--max-restarts', str(len(kills)),
+                  '--params', str(held_params(out, kills[0][1])))
+    clock_log = out / 'sim_clock.log'
+    sent = []
+    previous = {}  # every role's pid when the previous kill went out
+    try:
+        for restarts, (role, tti) in enumerate(kills):
+            if restarts:  # graph `restarts`, respawned, holds where it resumed: on to `tti`
+                assert wait_for(lambda r=restarts: held_after_restarts(clock_log, None, r),
+                                proc, f'the hold of graph {restarts}'), procs.finish(proc, 60)
+                set_parameter(ros_domain_id, '/target', 'hold_at_tti', tti)
+            assert wait_for(lambda r=restarts, t=tti: held_after_restarts(clock_log, t, r),
+                            proc, f'graph {restarts} held before TTI {tti}'), \
+                procs.finish(proc, 60)
+            # the pids file lists this graph's processes, none of the killed graph's
+            assert wait_for(lambda old=previous: all(pids(out)[r] != p for r, p in old.items()),
+                            proc, 'the pids of the respawned graph'), procs.finish(proc, 60)
+            previous = pids(out)
+            os.kill(previous[role], signal.SIGKILL)
+            sent.append((role, previous[role], time.time()))
+        assert wait_for(lambda: held_after_restarts(clock_log, None, len(kills)), proc,
+                        'the hold of the last graph'), procs.finish(proc, 60)
+        release(ros_domain_id)
+        stdout, stderr = _finish(proc)
+    finally:
+        procs.cleanup(proc)
     assert proc.returncode == 0, stdout + stderr
     noticed = _noticed(stderr)
     assert [(r, p) for r, p, _, _ in noticed] == [(r, p) for r, p, _ in sent], stderr
@@ -166,13 +207,8 @@ def test_sigkill_of_every_node_in_turn_in_one_run_resumes_with_identical_records
     assert [r['roles'] for r in summary['restarts']] == [[r] for r in ROLES]
     for restart, (_, tti) in zip(summary['restarts'], kills):
         assert restart['resumed_at_tti'] % EPISODE_TTIS == 0
-        assert restart['resumed_at_tti'] <= _resumed_bound(tti)
+        assert restart['resumed_at_tti'] <= tti
     assert not any(alive(p) for _, p, _ in sent)
-
-
-def _resumed_bound(tti):
-    # the records may have run ahead of the poll that triggered the kill by a few episodes
-    return (tti // EPISODE_TTIS + 4) * EPISODE_TTIS
 
 
 @contextlib.contextmanager

@@ -6,7 +6,9 @@ again. Each test starts the processes in a session of their own and sends the si
 whole group (``os.killpg``), as the terminal does, or SIGTERM to run_all.sh alone (a service
 manager). Every ending keeps the partial summary.json (``complete: false``, the TTIs done:
 as many as ttis.jsonl holds) and exits 128 + the signal; a second Ctrl-C during the orderly
-stop does not lose it. The tests wait for events (records in ttis.jsonl, a line in a log),
+stop does not lose it. Each run is held (held_runs.py: the target's hold_at_tti) before TTI
+UNDER_WAY_TTIS when the signal comes, a run still going that costs no CPU while the test
+acts, not a long one. The tests wait for events (the clock's hold line, a line in a log),
 never for a fixed time.
 """
 
@@ -18,6 +20,8 @@ import subprocess
 import sys
 import time
 
+from held_runs import HELD_LINE
+from held_runs import held_params
 import procs
 import pytest
 from run_files import alive
@@ -51,8 +55,11 @@ for role, proc in nodes.items():
 with open(codes, 'w') as f:
     json.dump(result, f)
 '''
-#: records in ttis.jsonl before the signal: the run is well under way
+#: the run is held before this TTI when the signal comes (well under way): the partial
+#: summary holds exactly these TTIs
 UNDER_WAY_TTIS = 30
+#: the runs' length, past the hold: a run that is not held ends by itself and fails the wait
+EPISODES = 3
 
 
 def _records(out: Path) -> int:
@@ -60,6 +67,12 @@ def _records(out: Path) -> int:
     if not path.exists():
         return 0
     return sum(1 for line in path.read_text().splitlines() if line.endswith('}'))
+
+
+def _held(out: Path) -> bool:
+    """Whether the run's clock said that the target holds it before TTI UNDER_WAY_TTIS."""
+    log = out / 'sim_clock.log'
+    return log.exists() and f'{HELD_LINE} {UNDER_WAY_TTIS} ' in log.read_text(errors='replace')
 
 
 def _wait_for(what: str, condition, procs_=(), timeout_s: float = 120.0,
@@ -80,8 +93,9 @@ def _run_all(tmp_path, domain_id, *extra):
     out = tmp_path / 'run'
     log = open(tmp_path / 'run_all.log', 'w')
     cmd = ['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'), '--domain-id', str(domain_id),
-           '--output-dir', str(out), '--episodes', str(10 ** 6), '--timeout', '300',
-           '--no-plot', *extra] + [a for o in OVERRIDES for a in ('--set', o)]
+           '--output-dir', str(out), '--episodes', str(EPISODES), '--timeout', '300',
+           '--no-plot', '--params', str(held_params(out, UNDER_WAY_TTIS)), *extra] + \
+        [a for o in OVERRIDES for a in ('--set', o)]
     proc = procs.start(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
     log.close()
     return proc, out
@@ -92,7 +106,7 @@ def _assert_partial_summary(out: Path, signal_name: str) -> dict:
     assert summary['complete'] is False and summary['failed'] is True, summary['failure']
     assert summary['written_by'] == 'metrics'
     assert any(signal_name in f for f in summary['failure']), summary['failure']
-    assert summary['ttis'] >= UNDER_WAY_TTIS and summary['ttis'] == _records(out)
+    assert summary['ttis'] == UNDER_WAY_TTIS == _records(out), summary['ttis']
     return summary
 
 
@@ -114,7 +128,7 @@ def test_ctrl_c_in_a_terminal_keeps_the_partial_summary(tmp_path, ros_domain_id,
     log = tmp_path / 'run_all.log'
     supervisor = None
     try:
-        _wait_for(f'{UNDER_WAY_TTIS} records', lambda: _records(out) >= UNDER_WAY_TTIS, [proc])
+        _wait_for(f'the hold before TTI {UNDER_WAY_TTIS}', lambda: _held(out), [proc], log=log)
         started = pids(out)
         if presses == 2:
             supervisor = _supervisor_of(proc.pid)
@@ -146,7 +160,7 @@ def test_ctrl_c_in_a_terminal_keeps_the_partial_summary(tmp_path, ros_domain_id,
 def test_sigterm_to_run_all_keeps_the_partial_summary_and_exits_143(tmp_path, ros_domain_id):
     proc, out = _run_all(tmp_path, ros_domain_id)
     try:
-        _wait_for(f'{UNDER_WAY_TTIS} records', lambda: _records(out) >= UNDER_WAY_TTIS, [proc])
+        _wait_for(f'the hold before TTI {UNDER_WAY_TTIS}', lambda: _held(out), [proc])
         started = pids(out)
         proc.send_signal(signal.SIGTERM)  # run_all.sh alone, as a service manager does
         procs.finish(proc, 120, 'run_all.sh after SIGTERM')
@@ -177,7 +191,7 @@ def test_a_supervisor_that_cannot_stop_leaves_no_node_behind(tmp_path, ros_domai
     proc, out = _run_all(tmp_path, ros_domain_id, '--stop-timeout', '1')
     supervisor = None
     try:
-        _wait_for(f'{UNDER_WAY_TTIS} records', lambda: _records(out) >= UNDER_WAY_TTIS, [proc])
+        _wait_for(f'the hold before TTI {UNDER_WAY_TTIS}', lambda: _held(out), [proc])
         started = pids(out)
         supervisor = _supervisor_of(proc.pid)
         os.kill(supervisor, signal.SIGSTOP)
@@ -209,7 +223,8 @@ def test_ctrl_c_on_six_ros2_run_processes_keeps_the_partial_summary(tmp_path, ro
     run_params = out / 'run_params.yaml'  # a second file: it overrides the node sections
     run_params.write_text(
         "/**:\n  ros__parameters:\n    scenario_overrides: ['timing.episode_ttis=20']\n"
-        f"/**/sim_clock:\n  ros__parameters:\n    episodes: {10 ** 6}\n"
+        f"/**/sim_clock:\n  ros__parameters:\n    episodes: {EPISODES}\n"
+        f"/**/target:\n  ros__parameters:\n    hold_at_tti: {UNDER_WAY_TTIS}\n"
         f"/**/metrics:\n  ros__parameters:\n    output_dir: '{out}'\n")
     env = dict(os.environ, AMENT_PREFIX_PATH=str(VENV), ROS_DOMAIN_ID=str(ros_domain_id),
                PATH=f'{VENV / "bin"}{os.pathsep}{os.environ["PATH"]}',
@@ -223,8 +238,8 @@ def test_ctrl_c_on_six_ros2_run_processes_keeps_the_partial_summary(tmp_path, ro
     leader = procs.start([sys.executable, '-c', LEADER, json.dumps(cmds), str(out),
                           str(codes_file)], cwd=ROOT, env=env)
     try:
-        _wait_for(f'{UNDER_WAY_TTIS} records', lambda: _records(out) >= UNDER_WAY_TTIS,
-                  [leader], timeout_s=180)
+        _wait_for(f'the hold before TTI {UNDER_WAY_TTIS}', lambda: _held(out), [leader],
+                  timeout_s=180)
         os.killpg(leader.pid, signal.SIGINT)
         procs.finish(leader, 120, 'the six ros2 run after Ctrl-C')
     finally:

@@ -12,6 +12,8 @@ import subprocess
 import sys
 import time
 
+from held_runs import HELD_LINE
+from held_runs import held_params
 import procs
 import pytest
 
@@ -26,7 +28,8 @@ ROS2 = VENV / 'bin' / 'ros2'
 LAUNCH_FILE = 'uav_goal_comm.launch.py'
 NODES = ('sim_clock', 'bs_agent', 'channel', 'uav', 'target', 'metrics')
 OVERRIDES = 'timing.episode_ttis=20'
-#: records metrics must have written before the Ctrl-C (the run is well under way)
+#: the run is held before this TTI when the Ctrl-C comes (well under way): the partial
+#: summary holds exactly these TTIs
 UNDER_WAY_TTIS = 200
 
 pytestmark = [pytest.mark.cli, pytest.mark.skipif(
@@ -109,11 +112,15 @@ def test_a_failing_node_makes_ros2_launch_exit_1_naming_it(tmp_path, ros_domain_
 
 
 def test_ctrl_c_on_ros2_launch_keeps_the_partial_summary(tmp_path, ros_domain_id):
+    """The Ctrl-C comes while the run is held (held_runs.py: the params file's hold_at_tti
+    for the target): still going, not long."""
     out = tmp_path / 'run'
-    proc, log = _launch(out, ros_domain_id, f'episodes:={10 ** 6}')
+    proc, log = _launch(out, ros_domain_id, 'episodes:=20',
+                        f'params_file:={held_params(out, UNDER_WAY_TTIS)}')
+    held = f'{HELD_LINE} {UNDER_WAY_TTIS} '
     try:
         deadline = time.monotonic() + 180
-        while len(_records(out)) < UNDER_WAY_TTIS:  # an event: the records on disk
+        while held not in log.read_text(errors='replace'):  # an event: the clock's line
             assert proc.poll() is None, log.read_text()[-5000:]
             assert time.monotonic() < deadline, log.read_text()[-5000:]
             time.sleep(0.05)
@@ -124,7 +131,7 @@ def test_ctrl_c_on_ros2_launch_keeps_the_partial_summary(tmp_path, ros_domain_id
     text = log.read_text()
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['complete'] is False and summary['written_by'] == 'metrics', text[-5000:]
-    assert summary['ttis'] >= UNDER_WAY_TTIS and summary['ttis'] == len(_records(out))
+    assert summary['ttis'] == UNDER_WAY_TTIS == len(_records(out)), summary['ttis']
     assert any('SIGINT' in f for f in summary['failure']), summary['failure']
     # ros2 launch ends as it does on a Ctrl-C (0): the nodes' 130 are the stop's, not failures
     assert proc.returncode == 0, text[-5000:]

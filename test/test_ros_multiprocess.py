@@ -8,6 +8,8 @@ import subprocess
 import sys
 import time
 
+from held_runs import HELD_LINE
+from held_runs import held_params
 import procs
 import pytest
 from run_files import alive
@@ -79,16 +81,17 @@ def test_run_all_dqn_under_a_namespace_equals_core_env(tmp_path, ros_domain_id):
 
 
 def test_ctrl_c_stops_every_node(tmp_path, ros_domain_id):
+    """Ctrl-C while the run is held before TTI 20 (held_runs.py): still going, not long."""
     cmd = ['bash', str(RUN_ALL), '--domain-id', str(ros_domain_id), '--output-dir',
-           str(tmp_path), '--episodes', '100000']
+           str(tmp_path), '--episodes', '1', '--params', str(held_params(tmp_path / 'run', 20))]
     proc = procs.start(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                        text=True)
     try:
         deadline = time.monotonic() + 60
         log = tmp_path / 'sim_clock.log'
-        while not (log.exists() and 'all participants matched' in log.read_text()):
+        while not (log.exists() and f'{HELD_LINE} 20 ' in log.read_text()):
             assert proc.poll() is None, procs.finish(proc, 60)
-            assert time.monotonic() < deadline, 'the run did not start'
+            assert time.monotonic() < deadline, 'the run was not held'
             time.sleep(0.2)
         pids = {line.split()[0]: int(line.split()[1])
                 for line in (tmp_path / 'pids').read_text().splitlines()}
