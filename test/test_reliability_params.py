@@ -112,8 +112,10 @@ def _records(out):
                                            ('run_all', signal.SIGINT)])
 def test_a_signal_mid_run_leaves_a_summary_marked_incomplete(tmp_path, ros_domain_id, target,
                                                              signum):
-    """The signal comes while the run is held before TTI 30 (held_runs.py): still going,
-    not long; the partial summary holds exactly the 30 TTIs before the hold."""
+    """The signal comes while the run is held before TTI 30 (held_runs.py) and metrics
+    closed the 30 TTIs before it (the target flies ahead of metrics: the TTIs in flight
+    still close after its hold is said): still going, not long; the partial summary holds
+    exactly those 30 TTIs."""
     out = tmp_path / 'run'
     cmd = ['bash', str(ROOT / 'launch_scripts' / 'run_all.sh'), '--domain-id',
            str(ros_domain_id), '--output-dir', str(out), '--episodes', '3',
@@ -124,7 +126,8 @@ def test_a_signal_mid_run_leaves_a_summary_marked_incomplete(tmp_path, ros_domai
     try:
         clock_log = out / 'sim_clock.log'
         deadline = time.monotonic() + 120
-        while not (clock_log.exists() and f'{HELD_LINE} 30 ' in clock_log.read_text()):
+        while not (clock_log.exists() and f'{HELD_LINE} 30 ' in clock_log.read_text() and
+                   _records(out) >= 30):
             assert proc.poll() is None, procs.finish(proc, 60)
             assert time.monotonic() < deadline, 'the run was not held'
             time.sleep(0.05)

@@ -113,14 +113,17 @@ def test_a_failing_node_makes_ros2_launch_exit_1_naming_it(tmp_path, ros_domain_
 
 def test_ctrl_c_on_ros2_launch_keeps_the_partial_summary(tmp_path, ros_domain_id):
     """The Ctrl-C comes while the run is held (held_runs.py: the params file's hold_at_tti
-    for the target): still going, not long."""
+    for the target) and metrics closed the TTIs before the hold (the target flies ahead of
+    metrics: those in flight still close after its hold is said): still going, not long."""
     out = tmp_path / 'run'
     proc, log = _launch(out, ros_domain_id, 'episodes:=20',
                         f'params_file:={held_params(out, UNDER_WAY_TTIS)}')
     held = f'{HELD_LINE} {UNDER_WAY_TTIS} '
     try:
         deadline = time.monotonic() + 180
-        while held not in log.read_text(errors='replace'):  # an event: the clock's line
+        # two events: the clock's line and the records on disk
+        while held not in log.read_text(errors='replace') or \
+                len(_records(out)) < UNDER_WAY_TTIS:
             assert proc.poll() is None, log.read_text()[-5000:]
             assert time.monotonic() < deadline, log.read_text()[-5000:]
             time.sleep(0.05)
