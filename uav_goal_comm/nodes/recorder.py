@@ -24,7 +24,9 @@ MCAP publish time.
 
 A topic on which only publishers outside the run remain (a stray ``ros2 topic pub``: none
 of the writers the guarded topics had when the run started) does not keep it waiting: its
-messages are recorded, but its quiet is not waited for.
+messages are recorded, but its quiet is not waited for. The warning at the close names
+them; a stray whose node name rmw has not resolved yet is looked up again for up to
+STRAY_NAME_WAIT_S first.
 
 It believes ``sim/status`` only from the clock's writer: a status must be the clock's next
 publication (the message info's number; 'running' numbered 1 is a new clock: a resumed
@@ -70,6 +72,10 @@ RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityP
 #: with stop_after_abort false: after an 'aborted', wall s without any message (no resumed
 #: run) after which the recorder closes the bag anyway
 RESUME_WAIT_S = 60.0
+#: wall s a closing recorder looks again for the node name of a stray publisher that rmw has
+#: not resolved yet (protocol.UNKNOWN_NODE_NAME: its participant's discovery information is
+#: still to come), so that the warning names it; then it closes the bag anyway
+STRAY_NAME_WAIT_S = 2.0
 
 
 def message_class(type_name: str):
@@ -140,6 +146,7 @@ class Recorder(Node):
         self._sim_ns = protocol.RUN_EPOCH_NS
         self.run_over = False
         self.done = False
+        self._unnamed_since: float | None = None  # since when a stray's name is unresolved
         self._last_message_s = time.monotonic()
         self._last_on: dict[str, float] = {}  # resolved topic -> when it last had a message
         #: (namespace, node) of the publishers on the guarded topics when the run started
@@ -232,8 +239,15 @@ class Recorder(Node):
                     continue
                 waited.append(now - self._last_on.get(topic, self._last_message_s))
             if min(waited, default=quiet_s) >= self.quiet_s:
-                strays = sorted({f'{ns.rstrip("/")}/{name} on {t}' for t in self._resolved
-                                 for ns, name in self._publishers_of(t) - self._run_writers})
+                found = {(ns, name, t) for t in self._resolved
+                         for ns, name in self._publishers_of(t) - self._run_writers}
+                if any(name == protocol.UNKNOWN_NODE_NAME for _, name, _ in found):
+                    # a stray's node name not discovered yet: look again, for a while
+                    if self._unnamed_since is None:
+                        self._unnamed_since = now
+                    if now - self._unnamed_since < STRAY_NAME_WAIT_S:
+                        return
+                strays = sorted(f'{ns.rstrip("/")}/{name} on {t}' for ns, name, t in found)
                 if strays:
                     self.get_logger().warning(
                         'closing the bag; still publishing, not of the run (not waited '
