@@ -49,6 +49,21 @@ def wait_for_text(path: Path, text: str, proc=None, timeout_s: float = 180.0) ->
                     proc, f'{text!r} in {path}', timeout_s)
 
 
+def held_with_records(out: Path, hold_at_tti: int, clock_log: Path | None = None) -> bool:
+    """Whether the run writing to ``out`` is held before ``hold_at_tti`` (the clock's line in
+    ``clock_log``, default out/sim_clock.log) and metrics wrote the records of every TTI
+    before it. Both: the target flies ahead of metrics (TARGET_LEAD_TTIS), so the TTIs in
+    flight when it stops still close after its hold is said."""
+    clock_log = clock_log or out / 'sim_clock.log'
+    records = out / 'ttis.jsonl'
+    if not (clock_log.exists() and records.exists()):
+        return False
+    if f'{HELD_LINE} {hold_at_tti} ' not in clock_log.read_text(errors='replace'):
+        return False
+    return sum(1 for line in records.read_text().splitlines() if line.endswith('}')) >= \
+        hold_at_tti
+
+
 def held_after_restarts(clock_log: Path, hold_at_tti: int | None, restarts: int) -> bool:
     """Whether the clock of the graph respawned ``restarts`` times (0: the first graph) said
     it is held before ``hold_at_tti`` (None: before any TTI; a respawned target whose hold

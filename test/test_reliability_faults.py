@@ -11,8 +11,8 @@ import signal
 import subprocess
 import time
 
-from held_runs import HELD_LINE
 from held_runs import held_params
+from held_runs import held_with_records
 import procs
 import pytest
 from run_files import alive
@@ -85,10 +85,6 @@ def test_a_message_lost_inside_the_emulation_fails_the_run_and_names_it(ros_doma
         "messages lost inside the emulation: {'uav/pose -> channel': 1}"]
 
 
-def _text(path):
-    return path.read_text(errors='replace') if path.exists() else ''
-
-
 def _records(out):
     return [json.loads(line) for line in (out / 'ttis.jsonl').read_text().splitlines()
             if line.endswith('}')]
@@ -108,10 +104,8 @@ def test_sigkill_of_any_node_mid_run(tmp_path, ros_domain_id, role):
     try:
         # both events: the clock says the run is held, and metrics wrote the TTIs before the
         # hold (a SIGKILL of metrics keeps only what it wrote)
-        held = f'{HELD_LINE} {HOLD_AT_TTI} '
         deadline = time.monotonic() + 120
-        while not (held in _text(out / 'sim_clock.log') and
-                   (out / 'ttis.jsonl').exists() and len(_records(out)) >= HOLD_AT_TTI):
+        while not held_with_records(out, HOLD_AT_TTI):
             assert proc.poll() is None, procs.finish(proc, 60)
             assert time.monotonic() < deadline, 'the run was not held'
             time.sleep(0.05)

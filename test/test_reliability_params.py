@@ -13,8 +13,8 @@ import signal
 import subprocess
 import time
 
-from held_runs import HELD_LINE
 from held_runs import held_params
+from held_runs import held_with_records
 import procs
 import pytest
 import rclpy
@@ -124,10 +124,8 @@ def test_a_signal_mid_run_leaves_a_summary_marked_incomplete(tmp_path, ros_domai
     proc = procs.start(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                        text=True)
     try:
-        clock_log = out / 'sim_clock.log'
         deadline = time.monotonic() + 120
-        while not (clock_log.exists() and f'{HELD_LINE} 30 ' in clock_log.read_text() and
-                   _records(out) >= 30):
+        while not held_with_records(out, 30):
             assert proc.poll() is None, procs.finish(proc, 60)
             assert time.monotonic() < deadline, 'the run was not held'
             time.sleep(0.05)

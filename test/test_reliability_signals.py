@@ -20,8 +20,8 @@ import subprocess
 import sys
 import time
 
-from held_runs import HELD_LINE
 from held_runs import held_params
+from held_runs import held_with_records
 import procs
 import pytest
 from run_files import alive
@@ -70,14 +70,9 @@ def _records(out: Path) -> int:
 
 
 def _held(out: Path) -> bool:
-    """Whether the run's clock said that the target holds it before TTI UNDER_WAY_TTIS and
-    metrics closed every TTI before it. Both: the target flies ahead of metrics
-    (TARGET_LEAD_TTIS), so the TTIs in flight when it stops still close after its hold is
-    said (a rehearsal's SIGTERM came between the two: 29 TTIs in the summary)."""
-    log = out / 'sim_clock.log'
-    return log.exists() and \
-        f'{HELD_LINE} {UNDER_WAY_TTIS} ' in log.read_text(errors='replace') and \
-        _records(out) >= UNDER_WAY_TTIS
+    """Held before TTI UNDER_WAY_TTIS with its records (a rehearsal's SIGTERM came after the
+    hold line, before metrics' last record: 29 TTIs in the summary)."""
+    return held_with_records(out, UNDER_WAY_TTIS)
 
 
 def _wait_for(what: str, condition, procs_=(), timeout_s: float = 120.0,

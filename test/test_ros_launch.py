@@ -12,8 +12,8 @@ import subprocess
 import sys
 import time
 
-from held_runs import HELD_LINE
 from held_runs import held_params
+from held_runs import held_with_records
 import procs
 import pytest
 
@@ -118,12 +118,10 @@ def test_ctrl_c_on_ros2_launch_keeps_the_partial_summary(tmp_path, ros_domain_id
     out = tmp_path / 'run'
     proc, log = _launch(out, ros_domain_id, 'episodes:=20',
                         f'params_file:={held_params(out, UNDER_WAY_TTIS)}')
-    held = f'{HELD_LINE} {UNDER_WAY_TTIS} '
     try:
         deadline = time.monotonic() + 180
         # two events: the clock's line and the records on disk
-        while held not in log.read_text(errors='replace') or \
-                len(_records(out)) < UNDER_WAY_TTIS:
+        while not held_with_records(out, UNDER_WAY_TTIS, clock_log=log):
             assert proc.poll() is None, log.read_text()[-5000:]
             assert time.monotonic() < deadline, log.read_text()[-5000:]
             time.sleep(0.05)
