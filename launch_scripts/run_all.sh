@@ -272,6 +272,12 @@ declare -A pid_of=()
 # 4 times in 43 while this script waited in `$(seq ...)` and `sleep 0.1`). In `read -t` a
 # trapped signal runs its trap at once.
 exec {nap_fd}<> <(:)
+# The script's own stdout and stderr, kept for the traps. A trap runs inside the command it
+# interrupted, with that command's redirections: a second Ctrl-C taken while `running` read
+# /proc with `2>/dev/null` had its note written to /dev/null (rehearsal 67; a Ctrl-C taken
+# there first would have lost the whole stop's output). So every trap writes to these fds,
+# which the children do not inherit.
+exec {out_fd}>&1 {err_fd}>&2
 nap() { read -r -t 0.1 -u "$nap_fd" _nap_line || true; }
 # Stop the observers: viz at once, the recorder after up to $1 s in which it drains its queue
 # and exits by itself (it closes the bag once the run is over and its topics are quiet);
@@ -363,7 +369,8 @@ stopping='' stopped_here=() nodes_running=()
 # A further signal (a second Ctrl-C) during the orderly stop is noted, not obeyed: the
 # supervisor and the nodes finish their stop (metrics writes the partial summary)
 note_further_signals() {
-  trap 'echo "run_all: already stopping (the partial summary is being written)" >&2' INT TERM
+  trap 'echo "run_all: already stopping (the partial summary is being written)" >&"$err_fd"' \
+    INT TERM
 }
 cleanup() {
   trap - EXIT
@@ -412,9 +419,9 @@ on_signal() {
   [[ $1 == TERM ]] && exit 143
   exit 130
 }
-trap cleanup EXIT
-trap 'on_signal INT' INT
-trap 'on_signal TERM' TERM
+trap 'cleanup >&"$out_fd" 2>&"$err_fd"' EXIT
+trap 'on_signal INT >&"$out_fd" 2>&"$err_fd"' INT
+trap 'on_signal TERM >&"$out_fd" 2>&"$err_fd"' TERM
 
 echo "run_all: policy $policy, domain $ROS_DOMAIN_ID${namespace:+, namespace /$namespace}," \
      "nodes from $bin_dir, output $output_dir"
@@ -427,13 +434,13 @@ elif [[ $record == 1 ]]; then  # every publisher waits for it (extra_subscribers
   # with respawn an aborted run may be resumed: the recorder goes on until it finishes
   [[ $respawn == 1 ]] && rec_extra+=(-p stop_after_abort:=false)
   "$bin_dir/recorder" "${ros_args[@]}" -p "bag_dir:=$output_dir/bag" "${rec_extra[@]}" \
-    >"$output_dir/recorder.log" 2>&1 {nap_fd}<&- &
+    >"$output_dir/recorder.log" 2>&1 {nap_fd}<&- {out_fd}>&- {err_fd}>&- &
   pid_of[recorder]=$! recording=1
   echo "recorder ${pid_of[recorder]}" >>"$output_dir/pids"
 fi
 # viz: an observer, stopped with the recorder; the pose publishers wait for it
 if [[ $viz == 1 && $observers_here == 1 ]]; then
-  "$bin_dir/viz" "${ros_args[@]}" >"$output_dir/viz.log" 2>&1 {nap_fd}<&- &
+  "$bin_dir/viz" "${ros_args[@]}" >"$output_dir/viz.log" 2>&1 {nap_fd}<&- {out_fd}>&- {err_fd}>&- &
   pid_of[viz]=$!
   echo "viz ${pid_of[viz]}" >>"$output_dir/pids"
 fi
@@ -443,7 +450,7 @@ supervise=(--output-dir "$output_dir" --bin-dir "$bin_dir" --grace "$grace_s"
            --nodes "$(IFS=,; echo "${nodes[*]}")" --max-restarts "$max_restarts")
 [[ $respawn == 1 ]] || supervise+=(--no-respawn)
 [[ $fleet_graph == 1 ]] && supervise+=(--fleet)
-"$python" -m uav_goal_comm.runtime.supervisor "${supervise[@]}" -- "${ros_args[@]}" {nap_fd}<&- &
+"$python" -m uav_goal_comm.runtime.supervisor "${supervise[@]}" -- "${ros_args[@]}" {nap_fd}<&- {out_fd}>&- {err_fd}>&- &
 pid_of[supervisor]=$!
 # Whether the recorder said it is recording (its log, read with builtins: see nap)
 recorder_up() {
