@@ -176,11 +176,11 @@ def test_a_forged_finished_and_a_forged_aborted_are_refused(tmp_path, ros_domain
     tti_ns = round(scenario.timing.tti_s * protocol.NS_PER_S)
     last = protocol.RUN_EPOCH_NS + (episodes * 20 - 1) * tti_ns
     sec, nanosec = protocol.ns_to_stamp(last)
-    # (node name, status, what a refusing node's log line names)
+    # (node name, status, its text: what the refusing nodes' and the clock's log lines name)
     forged = [
-        ('forger_aborted', '{state: 3, reason: forged}', "status 'aborted: forged' refused"),
+        ('forger_aborted', '{state: 3, reason: forged}', 'aborted: forged'),
         ('forger_finished', f'{{header: {{stamp: {{sec: {sec}, nanosec: {nanosec}}}, '
-         f'frame_id: world}}, state: 2, ttis: {episodes * 20}}}', "status 'finished' refused"),
+         f'frame_id: world}}, state: 2, ttis: {episodes * 20}}}', 'finished'),
     ]
     # tolerated by the clock's graph check, which would abort the run naming them if it saw
     # them: here the per-message check alone stands between them and the participants
@@ -190,13 +190,16 @@ def test_a_forged_finished_and_a_forged_aborted_are_refused(tmp_path, ros_domain
         _wait_until_held(tmp_path, run)
         # one after the other: a node logs at most one refusal a second (its throttle), and
         # the second CLI's start takes longer than that
-        for name, values, refused in forged:
-            # every participant and the clock's own reader
+        for name, values, status in forged:
+            # every participant and the clock's own reader, each for this status's own line
+            # (the clock's line for the first also says 'forged status': a rehearsal's wait
+            # for the second took it, and the clock counted 1 foreign status, not 2)
             pub = _pub_once(env, name, '/sim/status', protocol.TOPICS['status'].type_name,
                             values, len(protocol.PARTICIPANTS) + 1)
             pubs.append(pub)
-            delivered.append(_delivered(tmp_path, protocol.PARTICIPANTS, refused, run) and
-                             _delivered(tmp_path, ['sim_clock'], 'forged status', run))
+            delivered.append(
+                _delivered(tmp_path, protocol.PARTICIPANTS, f'status {status!r} refused', run)
+                and _delivered(tmp_path, ['sim_clock'], f'forged status {status!r}', run))
             texts.append(_stop_pub(pub))
         release(ros_domain_id)
         code, text = _finish(run)
