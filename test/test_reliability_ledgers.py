@@ -13,7 +13,8 @@ recorder matched its writer; it stays in the graph, as ``ros2 topic pub -r`` doe
   a writer's acknowledgement does not wait for a late reader, and Fast DDS acknowledges a
   sample only at its next heartbeat (3 s), so a free run could end before the last one came.
 
-And a stray publisher on a recorded topic does not keep the recorder from closing its bag.
+And a stray publisher on a recorded topic does not keep the recorder from closing its bag
+(that run held until the recorder acknowledged one of the stray's messages, then released).
 """
 
 import json
@@ -25,6 +26,7 @@ import sys
 from held_runs import held_params
 from held_runs import release
 from held_runs import wait_for
+from held_runs import wait_for_text
 import procs
 import pytest
 
@@ -73,10 +75,12 @@ while pub.get_subscription_count() < readers:
     rclpy.spin_once(node, timeout_sec=0.05)
 for i in range(count):
     pub.publish(msg)
+    said = ''
     if period_s:  # one at a time, each once acknowledged (a stream for as long as it runs)
-        pub.wait_for_all_acked(Duration(seconds=10))
+        acked = pub.wait_for_all_acked(Duration(seconds=10))
+        said = ', acknowledged' if acked else ', not acknowledged within 10 s'
         time.sleep(period_s)  # (pacing, nothing waits on it)
-    print(f'forger: published {i + 1}', flush=True)
+    print(f'forger: published {i + 1}{said}', flush=True)
 while True:
     rclpy.spin_once(node, timeout_sec=0.1)
 '''
@@ -148,20 +152,29 @@ def test_a_forged_ledger_is_named_and_never_summed(tmp_path, ros_domain_id, tole
 
 def test_a_stray_publisher_does_not_keep_the_recorder_waiting(tmp_path, ros_domain_id):
     """metrics/episode is recorded and not guarded (nothing reads it): a stray publisher
-    there keeps sending after the run; the recorder closes its bag anyway and names it."""
+    there keeps sending after the run; the recorder closes its bag anyway and names it.
+
+    The run is held until the recorder acknowledged one of the stray's messages (its reader
+    matched the stray's writer, so its graph has the stray): a free run of 100 TTIs could
+    end before the stray's process is even up (rehearsal 82: the stray's log was empty)."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id))
     out = tmp_path / 'run'
-    with open(tmp_path / 'stray.log', 'w') as log:
-        # a message every time the last is acknowledged, for as long as the run lasts
+    stray_log = tmp_path / 'stray.log'
+    with open(stray_log, 'w') as log:
+        # a message every time the last is acknowledged, for as long as it runs
         stray = _forger(env, log, 'metrics/episode', 'empty', 1, 10 ** 9, 0.01)
     run = None
     try:
-        run = _run_all(ros_domain_id, out, '--episodes', '5')
+        run = _run_all(ros_domain_id, out, '--episodes', '5',
+                       '--params', str(held_params(out, HOLD_AT_TTI)))
+        assert wait_for_text(stray_log, ', acknowledged\n', run), \
+            'the run ended while held, before the recorder acknowledged a stray message'
+        release(ros_domain_id)
         stdout, _ = procs.finish(run, 300, 'run_all.sh')
     finally:
         procs.cleanup(run, stray)
     assert run.returncode == 0, stdout
     recorder = (out / 'recorder.log').read_text()
     assert 'still publishing, not of the run (not waited for): /forger on ' \
-        '/metrics/episode' in recorder, recorder + (tmp_path / 'stray.log').read_text()[-500:]
+        '/metrics/episode' in recorder, recorder + stray_log.read_text()[-500:]
     assert (out / 'bag' / 'metadata.yaml').exists() and 'Traceback' not in recorder
